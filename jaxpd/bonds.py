@@ -1,0 +1,195 @@
+"""Peridynamic bonds grouped by lattice offset, on padded, masked arrays.
+
+On a uniform lattice every bond of a node is one of a fixed set of integer offsets
+``(di, dj)``. Each bond is stored once, at its owner node, for the half set of offsets with
+``di > 0`` or ``di == 0, dj > 0``; its partner is read from a shifted slice of the padded
+displacement field, and the reaction is added back through the opposite slice. This turns
+gathers into contiguous slices and halves the work (DESIGN.md §3).
+
+Bond arrays live on the *extended* grid ``(ny + 2P, nx + 2P)``, ``P`` = :attr:`BondFamily.halo`:
+extended node ``(J, I)`` is lattice node ``(J - P, I - P)``; bonds of halo nodes and bonds whose
+partner lies outside the plate are never part of the family.
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+
+from jaxpd.checks import require, require_choice, require_positive
+from jaxpd.geometry import Lattice, Segment
+
+PARTIAL_VOLUME = ("full", "linear", "exact")
+
+
+def _volume_factor(length: np.ndarray, horizon: float, dx: float, mode: str) -> np.ndarray:
+    """Fraction β of the partner cell's volume inside the horizon (dimensionless)."""
+    if mode == "full":
+        return np.ones_like(length)
+    if mode == "linear":
+        return np.clip((horizon + 0.5 * dx - length) / dx, 0.0, 1.0)
+    return np.array([_exact_fraction(float(r), horizon, dx) for r in length])
+
+
+def _exact_fraction(r: float, horizon: float, dx: float, samples: int = 64) -> float:
+    """Area fraction of a cell at distance ``r`` (along a lattice direction) inside the horizon.
+
+    The cell is sampled on a ``samples``² grid; the offset direction does not matter to the
+    accuracy needed here, so the cell is placed on the x axis.
+    """
+    g = (np.arange(samples) + 0.5) / samples - 0.5
+    gx, gy = np.meshgrid(r + g * dx, g * dx)
+    return float(np.mean(gx**2 + gy**2 <= horizon**2))
+
+
+def half_offsets(horizon: float, dx: float, partial_volume: str = "full") -> list[tuple[int, int]]:
+    """Integer offsets ``(di, dj)`` of one half of the family, ``di > 0`` or ``di == 0 < dj``.
+
+    ``full`` keeps ``|ξ| <= δ`` (with a 1e-10 Δx tolerance); ``linear``/``exact`` keep
+    partners whose cell reaches into the horizon, ``|ξ| < δ + Δx/2``.
+    """
+    reach = horizon + 1e-10 * dx if partial_volume == "full" else horizon + 0.5 * dx - 1e-10 * dx
+    m = int(math.ceil(reach / dx))
+    out = []
+    for di in range(0, m + 1):
+        for dj in range(-m, m + 1):
+            if (di > 0 or dj > 0) and math.hypot(di, dj) * dx <= reach:
+                out.append((di, dj))
+    return out
+
+
+class BondFamily(eqx.Module):
+    """The bonds of a lattice, grouped by offset.
+
+    **Fields**
+
+    - ``offsets``: static tuple of ``n_off`` integer offsets ``(di, dj)`` (half the family).
+    - ``halo``: static padding width P (nodes).
+    - ``unit``: ``(n_off, 2)`` reference unit vectors e.
+    - ``length``: ``(n_off,)`` reference lengths |ξ| (m).
+    - ``stiffness``: ``(n_off,)`` bond coefficients c0 V_k V_j β (N); the bond force is
+      ``stiffness * s`` along e.
+    - ``family``: ``(n_off, ny + 2P, nx + 2P)`` bool, the bond exists (both ends in the plate).
+    - ``breakable``: same shape, bool, the bond may break (neither end in a no-fail zone).
+    """
+
+    offsets: tuple[tuple[int, int], ...] = eqx.field(static=True)
+    halo: int = eqx.field(static=True)
+    unit: jnp.ndarray
+    length: jnp.ndarray
+    stiffness: jnp.ndarray
+    family: jnp.ndarray
+    breakable: jnp.ndarray
+
+    @property
+    def n_offsets(self) -> int:
+        return len(self.offsets)
+
+    def interior(self, field: jnp.ndarray, di: int = 0, dj: int = 0) -> jnp.ndarray:
+        """The ``(..., ny, nx)`` window of an extended-grid field, shifted by ``(di, dj)``."""
+        p = self.halo
+        ny, nx = field.shape[-2] - 2 * p, field.shape[-1] - 2 * p
+        return field[..., p + dj : p + dj + ny, p + di : p + di + nx]
+
+    def stretch(self, u: jnp.ndarray, n: int) -> jnp.ndarray:
+        """Linearised stretch s = e·(u_j − u_k)/|ξ| of offset ``n`` at every extended node.
+
+        ``u`` is the displacement padded by 2P, shape ``(2, ny + 4P, nx + 4P)`` (m).
+        """
+        p = self.halo
+        di, dj = self.offsets[n]
+        ne_y, ne_x = u.shape[1] - 2 * p, u.shape[2] - 2 * p
+        uk = u[:, p : p + ne_y, p : p + ne_x]
+        uj = u[:, p + dj : p + dj + ne_y, p + di : p + di + ne_x]
+        e = self.unit[n]
+        return (e[0] * (uj[0] - uk[0]) + e[1] * (uj[1] - uk[1])) / self.length[n]
+
+    def n_family(self) -> jnp.ndarray:
+        """Number of family bonds of every node, ``(ny, nx)``."""
+        return self.count(self.family)
+
+    def count(self, weights: jnp.ndarray) -> jnp.ndarray:
+        """Sum over both ends of per-bond weights ``(n_off, ny+2P, nx+2P)``, per node ``(ny, nx)``."""
+        w = weights.astype(self.stiffness.dtype)
+        total = 0.0
+        for n, (di, dj) in enumerate(self.offsets):
+            total = total + self.interior(w[n]) + self.interior(w[n], -di, -dj)
+        return total
+
+
+def build_family(
+    lattice: Lattice,
+    horizon: float,
+    micromodulus,
+    *,
+    partial_volume: str = "full",
+    cracks: tuple[Segment, ...] = (),
+    no_fail: np.ndarray | None = None,
+    exists: np.ndarray | None = None,
+    dtype=jnp.float32,
+) -> tuple[BondFamily, np.ndarray]:
+    """Build the bond family of ``lattice`` and the initially intact bonds.
+
+    **Arguments**
+
+    - ``horizon``: δ (m), at least Δx.
+    - ``micromodulus``: c0 (N/m⁶), scalar (array or float).
+    - ``partial_volume``: ``"full"`` (the paper's), ``"linear"`` or ``"exact"`` volume correction.
+    - ``cracks``: pre-cracks; every bond crossing one starts broken.
+    - ``no_fail``: ``(ny, nx)`` bool, nodes whose bonds never break.
+    - ``exists``: ``(ny, nx)`` bool, nodes that take part in bonds (default: all). Bonds need
+      both ends to exist.
+
+    **Returns** ``(family, alive0)`` with ``alive0`` the ``(n_off, ny+2P, nx+2P)`` bool intact
+    mask at t = 0 (family minus bonds crossing a pre-crack).
+    """
+    require_positive("horizon", horizon, "m")
+    require(horizon >= lattice.dx * (1 - 1e-9), f"horizon must be >= dx = {lattice.dx} m, got {horizon}")
+    require_choice("partial_volume", partial_volume, PARTIAL_VOLUME)
+    for crack in cracks:
+        crack.check_inside(lattice)
+    offsets = half_offsets(horizon, lattice.dx, partial_volume)
+    p = max(max(abs(di), abs(dj)) for di, dj in offsets)
+    ny, nx = lattice.shape
+    node_exists = np.ones(lattice.shape, bool) if exists is None else np.asarray(exists, bool)
+    ext = np.zeros((ny + 4 * p, nx + 4 * p), bool)
+    ext[2 * p : 2 * p + ny, 2 * p : 2 * p + nx] = node_exists
+    ext_nf = np.zeros_like(ext)
+    if no_fail is not None:
+        ext_nf[2 * p : 2 * p + ny, 2 * p : 2 * p + nx] = np.asarray(no_fail, bool)
+    xs = lattice.origin[0] + (np.arange(nx + 2 * p) - p + 0.5) * lattice.dx
+    ys = lattice.origin[1] + (np.arange(ny + 2 * p) - p + 0.5) * lattice.dx
+    gx, gy = np.meshgrid(xs, ys)
+    pts = np.stack([gx, gy], axis=-1)
+
+    def window(a, di, dj):
+        return a[p + dj : p + dj + ny + 2 * p, p + di : p + di + nx + 2 * p]
+
+    family, breakable, alive = [], [], []
+    for di, dj in offsets:
+        fam = window(ext, 0, 0) & window(ext, di, dj)
+        brk = fam & ~window(ext_nf, 0, 0) & ~window(ext_nf, di, dj)
+        cut = np.zeros_like(fam)
+        partner = pts + np.array([di, dj]) * lattice.dx
+        for crack in cracks:
+            cut |= crack.crosses(pts, partner)
+        family.append(fam)
+        breakable.append(brk)
+        alive.append(fam & ~cut)
+    off = np.array(offsets, float)
+    length = np.hypot(off[:, 0], off[:, 1]) * lattice.dx
+    beta = _volume_factor(length, horizon, lattice.dx, partial_volume)
+    volume = lattice.volume
+    fam = BondFamily(
+        offsets=tuple(offsets),
+        halo=p,
+        unit=jnp.asarray(off * lattice.dx / length[:, None], dtype),
+        length=jnp.asarray(length, dtype),
+        stiffness=jnp.asarray(micromodulus, dtype) * jnp.asarray(volume * volume * beta, dtype),
+        family=jnp.asarray(np.stack(family)),
+        breakable=jnp.asarray(np.stack(breakable)),
+    )
+    return fam, np.stack(alive)

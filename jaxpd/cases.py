@@ -1,0 +1,68 @@
+"""The paper's examples as built-in cases, shared by the CLI, tests, scripts and notebooks."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxpd.checks import require, require_choice
+from jaxpd.geometry import Lattice, Segment
+from jaxpd.materials import duran50, soda_lime
+from jaxpd.model import build_model, traction_load
+from jaxpd.simulation import Simulation, make_simulation
+
+#: Paper cases of the branching plate: case -> horizon δ (m); Δx = δ / 4.
+HORIZONS = {1: 4e-3, 2: 2e-3, 3: 1e-3}
+MODELS = ("pd",)
+
+
+def _plate(material, name, *, case, dx, horizon, load, t_end, dt, dump_interval, dtype, model,
+           partial_volume, allow_unstable, notch_length=50e-3):
+    """The Ha–Bobaru plate: 100 × 40 × 1 mm, notch (0, 20)–(50, 20) mm, traction on top and bottom."""
+    require_choice("case", case, tuple(HORIZONS))
+    require_choice("model", model, MODELS)
+    horizon = HORIZONS[case] if horizon is None else float(horizon)
+    dx = horizon / 4 if dx is None else float(dx)
+    require(dx > 0, f"dx must be > 0 m, got {dx}")
+    require(horizon >= dx, f"horizon must be >= dx = {dx} m, got {horizon}")
+    lattice = Lattice.rectangle(100e-3, 40e-3, dx, float(material.thickness))
+    notch = Segment((0.0, 20e-3), (notch_length, 20e-3))
+    load_field = traction_load(lattice, "top", load) + traction_load(lattice, "bottom", load)
+    pd_model, history = build_model(
+        lattice, material, horizon, cracks=(notch,), no_fail=lattice.near_edges(horizon, ("bottom", "top")),
+        load=load_field, partial_volume=partial_volume, dtype=jnp.dtype(dtype),
+    )
+    config = dict(case=name, paper_case=case, model=model, material=material.name, dx_m=dx, horizon_m=horizon,
+                  load_pa=load, partial_volume=partial_volume, notch=[list(notch.start), list(notch.end)],
+                  plate_m=[lattice.length, lattice.height], thickness_m=lattice.thickness)
+    return make_simulation(name, pd_model, history, dt=dt, t_end=t_end, dump_interval=dump_interval,
+                           cracks=(notch,), config=config, allow_unstable=allow_unstable)
+
+
+def branching(case: int = 1, *, dx=None, horizon=None, load=12e6, t_end=46e-6, dt=25e-9, dump_interval=2e-6,
+              dtype="float32", model="pd", partial_volume="full", allow_unstable=False) -> Simulation:
+    """Duran 50 branching plate (paper §6.1.1): 12 MPa step traction, 46 µs, Δt = 25 ns.
+
+    ``case`` 1/2/3 gives δ = 4/2/1 mm with Δx = δ/4; ``dx`` and ``horizon`` (m) override them.
+    ``load`` (Pa), ``t_end``, ``dt``, ``dump_interval`` (s).
+    """
+    return _plate(duran50(), "branching", case=case, dx=dx, horizon=horizon, load=load, t_end=t_end, dt=dt,
+                  dump_interval=dump_interval, dtype=dtype, model=model, partial_volume=partial_volume,
+                  allow_unstable=allow_unstable)
+
+
+def crack_speed(case: int = 1, *, dx=None, horizon=None, load=14e6, t_end=40e-6, dt=25e-9, dump_interval=2e-6,
+                dtype="float32", model="pd", partial_volume="full", allow_unstable=False) -> Simulation:
+    """Soda-lime crack-speed plate (paper §6.1.2): 14 MPa step traction, 40 µs, dumps every 2 µs."""
+    return _plate(soda_lime(), "crack_speed", case=case, dx=dx, horizon=horizon, load=load, t_end=t_end, dt=dt,
+                  dump_interval=dump_interval, dtype=dtype, model=model, partial_volume=partial_volume,
+                  allow_unstable=allow_unstable)
+
+
+CASES = {"branching": branching, "crack_speed": crack_speed}
+
+
+def get_case(name: str, **options) -> Simulation:
+    """Build the built-in case ``name`` (one of :data:`CASES`) with keyword ``options``."""
+    require_choice("case name", name, tuple(CASES))
+    return CASES[name](**options)

@@ -1,0 +1,119 @@
+"""The ``jaxpd`` command: ``jaxpd run CASE ...``, ``jaxpd info FILE.h5``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+EXIT_USAGE = 2
+EXIT_UNSTABLE = 3
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit 2, no usage dump, no traceback)."""
+
+    def error(self, message):
+        self.exit(EXIT_USAGE, f"jaxpd: error: {message}\n")
+
+
+def _positive_float(name):
+    def parse(text):
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        return value
+
+    return parse
+
+
+def _parser() -> argparse.ArgumentParser:
+    from jaxpd.cases import CASES, HORIZONS
+
+    p = _Parser(prog="jaxpd", description="XFEM/peridynamics dynamic fracture simulator (SI units).")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    r = sub.add_parser("run", help="run a built-in case and write an HDF5 file")
+    r.add_argument("name", metavar="CASE", choices=sorted(CASES), help=f"one of {', '.join(sorted(CASES))}")
+    r.add_argument("--model", default="pd", choices=["pd"], help="discretisation (default pd)")
+    r.add_argument("--case", type=int, default=1, choices=sorted(HORIZONS), help="paper case: delta = 4/2/1 mm")
+    r.add_argument("--dx", type=_positive_float("--dx"), help="lattice spacing (m), default horizon/4")
+    r.add_argument("--horizon", type=_positive_float("--horizon"), help="PD horizon delta (m)")
+    r.add_argument("--load", type=_positive_float("--load"), help="edge traction (Pa)")
+    r.add_argument("--t-end", type=_positive_float("--t-end"), help="simulated time (s)")
+    r.add_argument("--dt", type=_positive_float("--dt"), help="time step (s)")
+    r.add_argument("--dump-interval", type=_positive_float("--dump-interval"), help="time between dumps (s)")
+    r.add_argument("--partial-volume", choices=["full", "linear", "exact"], default="full")
+    r.add_argument("--dtype", choices=["float32", "float64"], default="float32")
+    r.add_argument("--allow-unstable", action="store_true", help="accept dt above the stable step")
+    r.add_argument("--save-displacement", action="store_true", help="also dump displacement fields")
+    r.add_argument("--out", default=None, help="output HDF5 file (default jaxpd_CASE.h5)")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--json", action="store_true", help="print the summary as JSON")
+    i = sub.add_parser("info", help="summarise a jaxpd HDF5 file")
+    i.add_argument("file", metavar="FILE.h5")
+    i.add_argument("--json", action="store_true", help="print the summary as JSON")
+    return p
+
+
+def _print_summary(summary: dict, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps({k: v for k, v in summary.items() if k != "cracks"} | {"cracks": summary.get("cracks", [])}))
+        return
+    skip = {"cracks"}
+    for key, value in summary.items():
+        if key not in skip:
+            print(f"{key:>16}: {value}")
+
+
+def _run(args) -> int:
+    import jax
+
+    if args.dtype == "float64":
+        jax.config.update("jax_enable_x64", True)
+    from jaxpd.cases import get_case
+    from jaxpd.runner import InstabilityError, run
+
+    options = dict(case=args.case, model=args.model, dtype=args.dtype, partial_volume=args.partial_volume,
+                   allow_unstable=args.allow_unstable)
+    for key in ("dx", "horizon", "load", "t_end", "dt", "dump_interval"):
+        value = getattr(args, key)
+        if value is not None:
+            options[key] = value
+    sim = get_case(args.name, **options)
+    out = args.out or f"jaxpd_{args.name}.h5"
+    try:
+        result = run(sim, out, save_displacement=args.save_displacement, progress=None if not args.quiet else False)
+    except InstabilityError as err:
+        print(f"jaxpd: {err}; dumps before it are in {out}", file=sys.stderr)
+        return EXIT_UNSTABLE
+    summary = dict(result.summary, out=out)
+    _print_summary(summary, args.json)
+    return 0
+
+
+def _info(args) -> int:
+    from jaxpd.io import read
+    from jaxpd.runner import summarize
+
+    data = read(args.file)
+    summary = dict(data.summary)
+    fresh, _ = summarize(data.times, data.damage, data.lattice, data.cracks)
+    summary.update({k: v for k, v in fresh.items() if k not in summary or k in ("n_dumps", "t_last_s")})
+    summary.setdefault("status", "incomplete")
+    summary.update(file=args.file, case=data.case, version=data.version)
+    _print_summary(summary, args.json)
+    return 0
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return _run(args) if args.command == "run" else _info(args)
+    except ValueError as err:
+        print(f"jaxpd: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

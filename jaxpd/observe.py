@@ -1,0 +1,158 @@
+"""Crack observables from damage fields (host side, numpy/scipy): tips, branches, speeds.
+
+A crack is tracked from the tip of its pre-crack (the *seed*) along the pre-crack's direction:
+its *crack set* is the connected set (8-neighbour) of nodes with φ ≥ ``threshold`` that touches
+the seed, restricted to the half-plane ahead of the seed. The crack has branched where that set,
+cut at a distance r from the seed, falls apart into two or more pieces that each run on for at
+least ``min_branch_length``; the tip of each piece (the node farthest from the seed) is a branch
+tip.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from scipy import ndimage
+
+from jaxpd.geometry import Lattice, Segment
+
+_EIGHT = np.ones((3, 3), bool)
+
+#: Damage at which a node counts as cracked (REFERENCE.md §7).
+TIP_THRESHOLD = 0.35
+
+
+@dataclasses.dataclass(frozen=True)
+class CrackState:
+    """One crack at one instant.
+
+    - ``tips``: ``(n_tips, 2)`` tip positions (m): one before branching, one per branch after.
+    - ``branch_point``: ``(2,)`` position (m) where the crack split, or None.
+    """
+
+    tips: np.ndarray
+    branch_point: np.ndarray | None
+
+
+def _crack_set(damage, lattice, crack, threshold):
+    x, y = lattice.coordinates()
+    seed = np.asarray(crack.end, float)
+    direction = seed - np.asarray(crack.start, float)
+    direction /= np.linalg.norm(direction)
+    ahead = (x - seed[0]) * direction[0] + (y - seed[1]) * direction[1] > 0
+    cracked = (damage >= threshold) & ahead
+    dist = np.hypot(x - seed[0], y - seed[1])
+    near_seed = cracked & (dist <= 1.5 * lattice.dx * np.sqrt(2))
+    if not near_seed.any():
+        return np.zeros_like(cracked), dist
+    labels, _ = ndimage.label(cracked, structure=_EIGHT)
+    keep = np.unique(labels[near_seed])
+    return np.isin(labels, keep[keep > 0]), dist
+
+
+def _farthest(points_mask, dist, x, y):
+    """The node of ``points_mask`` farthest from the seed; ties go to the highest, then leftmost."""
+    idx = np.flatnonzero(points_mask.ravel())
+    d = dist.ravel()[idx]
+    far = idx[d >= d.max() - 1e-9 * d.max()]
+    pick = far[np.lexsort((x.ravel()[far], -y.ravel()[far]))[0]]
+    return np.array([x.ravel()[pick], y.ravel()[pick]])
+
+
+def crack_state(
+    damage: np.ndarray,
+    lattice: Lattice,
+    crack: Segment,
+    *,
+    threshold: float = TIP_THRESHOLD,
+    min_branch_length: float = 5e-3,
+) -> CrackState:
+    """Tips and branch point of the crack grown from ``crack`` in a damage field ``(ny, nx)``.
+
+    ``min_branch_length`` (m): shorter side cracks do not count as branches. Before any growth
+    the tip is the pre-crack's end.
+    """
+    x, y = lattice.coordinates()
+    cset, dist = _crack_set(np.asarray(damage), lattice, crack, threshold)
+    if not cset.any():
+        return CrackState(tips=np.asarray([crack.end], float), branch_point=None)
+    reach = dist[cset].max()
+    for r in np.arange(0.0, reach - min_branch_length + lattice.dx, lattice.dx):
+        outer = cset & (dist >= r)
+        labels, n = ndimage.label(outer, structure=_EIGHT)
+        if n < 2:
+            continue
+        ids = np.arange(1, n + 1)
+        lengths = ndimage.maximum(dist, labels, ids) - r
+        branches = ids[np.asarray(lengths) >= min_branch_length]
+        if len(branches) >= 2:
+            tips = np.array([_farthest(labels == b, dist, x, y) for b in branches])
+            ring = cset & (np.abs(dist - r) <= 0.75 * lattice.dx)
+            point = np.array([x[ring].mean(), y[ring].mean()])
+            return CrackState(tips=tips[np.argsort(-tips[:, 1])], branch_point=point)
+    return CrackState(tips=_farthest(cset, dist, x, y)[None], branch_point=None)
+
+
+@dataclasses.dataclass(frozen=True)
+class CrackHistory:
+    """One crack over a run's dumps.
+
+    - ``times``: ``(n_dumps,)`` (s).
+    - ``tips``: list of ``(n_tips, 2)`` arrays (m), one per dump.
+    - ``speeds``: ``(n_dumps,)`` crack speed per Eq. 40 (m/s), the fastest branch; NaN at dump 0.
+    - ``branch_point``: ``(2,)`` (m) at the last dump, or None.
+    """
+
+    times: np.ndarray
+    tips: list
+    speeds: np.ndarray
+    branch_point: np.ndarray | None
+
+    @property
+    def max_speed(self) -> float:
+        return float(np.nanmax(self.speeds)) if len(self.speeds) > 1 else float("nan")
+
+    def growth_time(self, min_growth: float) -> float:
+        """First dump time (s) at which some tip moved more than ``min_growth`` (m); NaN if never."""
+        start = self.tips[0][0]
+        for t, tips in zip(self.times, self.tips):
+            if np.max(np.hypot(*(tips - start).T)) > min_growth:
+                return float(t)
+        return float("nan")
+
+
+def crack_history(
+    times,
+    damages,
+    lattice: Lattice,
+    crack: Segment,
+    *,
+    threshold: float = TIP_THRESHOLD,
+    min_branch_length: float = 5e-3,
+    min_track_length: float = 2e-3,
+) -> CrackHistory:
+    """Track ``crack`` over dumps: ``times`` ``(n,)`` (s), ``damages`` ``(n, ny, nx)``.
+
+    Tips are followed per dump with branches of at least ``min_track_length`` (m), so a young
+    branch is followed as soon as it is distinct; the branch point is taken from the last dump
+    with ``min_branch_length`` (m). Speed (paper Eq. 40): v_l = ‖x_l − x_{l−1}‖ / (t_l − t_{l−1});
+    each tip of the previous dump is followed to the nearest tip of this one (a branch is
+    followed from the dump after it appears) and the fastest is reported.
+    """
+    times = np.asarray(times, float)
+    tips = [crack_state(d, lattice, crack, threshold=threshold, min_branch_length=min_track_length).tips
+            for d in damages]
+    final = crack_state(damages[-1], lattice, crack, threshold=threshold, min_branch_length=min_branch_length)
+    speeds = np.full(len(times), np.nan)
+    for l in range(1, len(times)):
+        prev, cur = tips[l - 1], tips[l]
+        gaps = np.hypot(cur[:, None, 0] - prev[None, :, 0], cur[:, None, 1] - prev[None, :, 1])
+        speeds[l] = gaps.min(axis=0).max() / (times[l] - times[l - 1])
+    return CrackHistory(times=times, tips=tips, speeds=speeds, branch_point=final.branch_point)
+
+
+def mirror_asymmetry(damage: np.ndarray) -> float:
+    """max |φ(x, y) − φ(x, H − y)| of a damage field ``(ny, nx)`` on a lattice symmetric in y."""
+    damage = np.asarray(damage)
+    return float(np.max(np.abs(damage - damage[::-1])))

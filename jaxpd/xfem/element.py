@@ -1,0 +1,99 @@
+"""Bilinear Q4 elements on the uniform lattice: constitutive matrix, element stiffness, stencil force.
+
+The Q4 mesh has the lattice nodes as corners: element ``(j, i)``, shape ``(ny - 1, nx - 1)`` over the
+grid, has corners ``0: (j, i)``, ``1: (j, i + 1)``, ``2: (j + 1, i + 1)``, ``3: (j + 1, i)``
+(counter-clockwise, local coordinates ``(ξ, η)`` = ``(-1,-1), (1,-1), (1,1), (-1,1)``). Element
+degrees of freedom are ordered corner-major, ``2 * corner + component``.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+#: Local coordinates (ξ, η) of the four corners, shape (4, 2).
+CORNERS = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+#: Lattice offsets (dj, di) of the four corners from the element's lower-left node, shape (4, 2).
+CORNER_OFFSETS = np.array([[0, 0], [0, 1], [1, 1], [1, 0]])
+
+
+def constitutive_matrix(E, nu, plane_stress: bool = True) -> jnp.ndarray:
+    """Isotropic elasticity matrix D (Pa), shape (3, 3), Voigt order (xx, yy, xy) with engineering shear.
+
+    ``plane_stress=False`` gives plane strain.
+    """
+    E, nu = jnp.asarray(E), jnp.asarray(nu)
+    if plane_stress:
+        c, lam = E / (1 - nu**2), nu
+    else:
+        c, lam = E * (1 - nu) / ((1 + nu) * (1 - 2 * nu)), nu / (1 - nu)
+    one, zero = jnp.ones_like(c), jnp.zeros_like(c)
+    return c * jnp.array([[one, lam * one, zero], [lam * one, one, zero], [zero, zero, (1 - lam) / 2 * one]])
+
+
+def shape_functions(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Q4 shape functions at local points ``xi`` (..., 2): values (..., 4) and d/d(ξ, η) (..., 4, 2)."""
+    xi = np.asarray(xi, dtype=float)
+    a = 1 + xi[..., None, 0] * CORNERS[:, 0]
+    b = 1 + xi[..., None, 1] * CORNERS[:, 1]
+    values = a * b / 4
+    grads = np.stack([CORNERS[:, 0] * b / 4, CORNERS[:, 1] * a / 4], axis=-1)
+    return values, grads
+
+
+def strain_operator(grads: jnp.ndarray) -> jnp.ndarray:
+    """Strain-displacement matrix B, shape (..., 3, 2 S), from scalar basis gradients (..., S, 2) (1/m).
+
+    Column ``2 s + c`` maps component ``c`` of basis function ``s`` to (ε_xx, ε_yy, γ_xy).
+    """
+    gx, gy = grads[..., 0], grads[..., 1]
+    zero = jnp.zeros_like(gx)
+    row_x = jnp.stack([gx, zero], axis=-1)
+    row_y = jnp.stack([zero, gy], axis=-1)
+    row_xy = jnp.stack([gy, gx], axis=-1)
+    return jnp.stack([row_x, row_y, row_xy], axis=-3).reshape(*gx.shape[:-1], 3, 2 * gx.shape[-1])
+
+
+def q4_stiffness(E, nu, dx, thickness, plane_stress: bool = True) -> jnp.ndarray:
+    """Stiffness (N/m) of the square Q4 element of side ``dx`` (m), 2 × 2 Gauss, shape (8, 8).
+
+    Built with jax.numpy, so it is differentiable in ``E``, ``nu``, ``dx`` and ``thickness``.
+    """
+    g = 1 / np.sqrt(3.0)
+    _, dN = shape_functions(CORNERS * g)  # (4 Gauss points, 4 nodes, 2)
+    d = constitutive_matrix(E, nu, plane_stress)
+    B = strain_operator(jnp.asarray(dN) * (2 / jnp.asarray(dx)))  # (4, 3, 8)
+    weight = jnp.asarray(thickness) * jnp.asarray(dx) ** 2 / 4  # Gauss weight 1 × det J
+    return weight * jnp.einsum("gki,kl,glj->ij", B, d, B)
+
+
+def corner_values(u: jnp.ndarray) -> jnp.ndarray:
+    """Corner values of a grid field ``u`` (C, ny, nx) for every element: (4, C, ny - 1, nx - 1)."""
+    return jnp.stack([u[:, :-1, :-1], u[:, :-1, 1:], u[:, 1:, 1:], u[:, 1:, :-1]])
+
+
+def scatter_corners(f: jnp.ndarray) -> jnp.ndarray:
+    """Sum per-element corner values ``f`` (4, C, ny - 1, nx - 1) onto the grid: (C, ny, nx)."""
+    pads = [((0, 0), (dj, 1 - dj), (di, 1 - di)) for dj, di in CORNER_OFFSETS]
+    return sum(jnp.pad(f[k], pads[k]) for k in range(4))
+
+
+def standard_force(u: jnp.ndarray, k_e: jnp.ndarray, element_mask: jnp.ndarray, row_active=None) -> jnp.ndarray:
+    """Internal nodal force K u (N) of the standard Q4 elements selected by ``element_mask``.
+
+    All elements share the one matrix ``k_e``, applied to shifted slices of the grid (no gathers).
+
+    **Arguments**
+
+    - ``u``: grid displacement (2, ny, nx) (m).
+    - ``k_e``: element stiffness (8, 8) (N/m), e.g. from :func:`q4_stiffness`.
+    - ``element_mask``: (ny - 1, nx - 1), which elements exist (bool or 0/1 weights).
+    - ``row_active``: optional (ny, nx) bool; nodes where it is False get no force (their standard
+      rows are zeroed, paper Eqs. 32–34), while their displacements still act on their neighbours.
+
+    **Returns** the nodal force (2, ny, nx) (N).
+    """
+    k4 = k_e.reshape(4, 2, 4, 2).astype(u.dtype)
+    f = jnp.einsum("acbd,bdji->acji", k4, corner_values(u)) * element_mask.astype(u.dtype)
+    force = scatter_corners(f)
+    return force if row_active is None else force * row_active.astype(u.dtype)
