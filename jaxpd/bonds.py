@@ -74,6 +74,7 @@ class BondFamily(eqx.Module):
       ``stiffness * s`` along e.
     - ``family``: ``(n_off, ny + 2P, nx + 2P)`` bool, the bond exists (both ends in the plate).
     - ``breakable``: same shape, bool, the bond may break (neither end in a no-fail zone).
+    - ``periodic_y``: static; the lattice wraps around in y (bonds cross the top/bottom edge).
     """
 
     offsets: tuple[tuple[int, int], ...] = eqx.field(static=True)
@@ -83,6 +84,7 @@ class BondFamily(eqx.Module):
     stiffness: jnp.ndarray
     family: jnp.ndarray
     breakable: jnp.ndarray
+    periodic_y: bool = eqx.field(static=True, default=False)
 
     @property
     def n_offsets(self) -> int:
@@ -94,10 +96,28 @@ class BondFamily(eqx.Module):
         ny, nx = field.shape[-2] - 2 * p, field.shape[-1] - 2 * p
         return field[..., p + dj : p + dj + ny, p + di : p + di + nx]
 
+    def pad(self, u: jnp.ndarray) -> jnp.ndarray:
+        """Pad a ``(2, ny, nx)`` field by 2P on each side (zeros, or wrapped in y if periodic)."""
+        q = 2 * self.halo
+        if self.periodic_y:
+            u = jnp.pad(u, ((0, 0), (q, q), (0, 0)), mode="wrap")
+            return jnp.pad(u, ((0, 0), (0, 0), (q, q)))
+        return jnp.pad(u, ((0, 0), (q, q), (q, q)))
+
+    def reaction(self, field: jnp.ndarray, di: int, dj: int) -> jnp.ndarray:
+        """Per-bond ``field`` on the extended grid, gathered at the bonds' partners ``(..., ny, nx)``."""
+        if self.periodic_y:
+            p = self.halo
+            ny = field.shape[-2] - 2 * p
+            rows = field[..., p : p + ny, :]
+            widths = [(0, 0)] * (field.ndim - 2) + [(p, p), (0, 0)]
+            field = jnp.pad(rows, widths, mode="wrap")
+        return self.interior(field, -di, -dj)
+
     def stretch(self, u: jnp.ndarray, n: int) -> jnp.ndarray:
         """Linearised stretch s = e·(u_j − u_k)/|ξ| of offset ``n`` at every extended node.
 
-        ``u`` is the displacement padded by 2P, shape ``(2, ny + 4P, nx + 4P)`` (m).
+        ``u`` is the displacement padded by :meth:`pad`, shape ``(2, ny + 4P, nx + 4P)`` (m).
         """
         p = self.halo
         di, dj = self.offsets[n]
@@ -116,7 +136,7 @@ class BondFamily(eqx.Module):
         w = weights.astype(self.stiffness.dtype)
         total = 0.0
         for n, (di, dj) in enumerate(self.offsets):
-            total = total + self.interior(w[n]) + self.interior(w[n], -di, -dj)
+            total = total + self.interior(w[n]) + self.reaction(w[n], di, dj)
         return total
 
 
@@ -129,6 +149,7 @@ def build_family(
     cracks: tuple[Segment, ...] = (),
     no_fail: np.ndarray | None = None,
     exists: np.ndarray | None = None,
+    periodic_y: bool = False,
     dtype=jnp.float32,
 ) -> tuple[BondFamily, np.ndarray]:
     """Build the bond family of ``lattice`` and the initially intact bonds.
@@ -142,6 +163,7 @@ def build_family(
     - ``no_fail``: ``(ny, nx)`` bool, nodes whose bonds never break.
     - ``exists``: ``(ny, nx)`` bool, nodes that take part in bonds (default: all). Bonds need
       both ends to exist.
+    - ``periodic_y``: wrap the lattice around in y (for verification strips).
 
     **Returns** ``(family, alive0)`` with ``alive0`` the ``(n_off, ny+2P, nx+2P)`` bool intact
     mask at t = 0 (family minus bonds crossing a pre-crack).
@@ -155,11 +177,16 @@ def build_family(
     p = max(max(abs(di), abs(dj)) for di, dj in offsets)
     ny, nx = lattice.shape
     node_exists = np.ones(lattice.shape, bool) if exists is None else np.asarray(exists, bool)
-    ext = np.zeros((ny + 4 * p, nx + 4 * p), bool)
-    ext[2 * p : 2 * p + ny, 2 * p : 2 * p + nx] = node_exists
-    ext_nf = np.zeros_like(ext)
-    if no_fail is not None:
-        ext_nf[2 * p : 2 * p + ny, 2 * p : 2 * p + nx] = np.asarray(no_fail, bool)
+    node_no_fail = np.zeros(lattice.shape, bool) if no_fail is None else np.asarray(no_fail, bool)
+
+    def extend(a):  # pad by 2P: zeros, or wrapped in y for a periodic lattice
+        if periodic_y:
+            a = np.pad(a, ((2 * p, 2 * p), (0, 0)), mode="wrap")
+            return np.pad(a, ((0, 0), (2 * p, 2 * p)))
+        return np.pad(a, 2 * p)
+
+    ext, ext_nf = extend(node_exists), extend(node_no_fail)
+    owner = np.pad(node_exists, p)  # bonds are owned by lattice nodes only, never by halo nodes
     xs = lattice.origin[0] + (np.arange(nx + 2 * p) - p + 0.5) * lattice.dx
     ys = lattice.origin[1] + (np.arange(ny + 2 * p) - p + 0.5) * lattice.dx
     gx, gy = np.meshgrid(xs, ys)
@@ -170,7 +197,7 @@ def build_family(
 
     family, breakable, alive = [], [], []
     for di, dj in offsets:
-        fam = window(ext, 0, 0) & window(ext, di, dj)
+        fam = owner & window(ext, di, dj)
         brk = fam & ~window(ext_nf, 0, 0) & ~window(ext_nf, di, dj)
         cut = np.zeros_like(fam)
         partner = pts + np.array([di, dj]) * lattice.dx
@@ -191,5 +218,6 @@ def build_family(
         stiffness=jnp.asarray(micromodulus, dtype) * jnp.asarray(volume * volume * beta, dtype),
         family=jnp.asarray(np.stack(family)),
         breakable=jnp.asarray(np.stack(breakable)),
+        periodic_y=periodic_y,
     )
     return fam, np.stack(alive)

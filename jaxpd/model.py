@@ -86,6 +86,7 @@ def build_model(
     partial_volume: str = "full",
     s_c: float | None = None,
     rule: BreakingRule = HardBreaking(),
+    periodic_y: bool = False,
     dtype=jnp.float32,
 ) -> tuple[Model, jnp.ndarray]:
     """Build a pure-PD :class:`Model` and its initial bond history.
@@ -102,6 +103,7 @@ def build_model(
     - ``partial_volume``: ``"full"``, ``"linear"`` or ``"exact"``.
     - ``s_c``: critical stretch; default sqrt(4π G_c / (9 E δ)).
     - ``rule``: bond-breaking rule.
+    - ``periodic_y``: wrap the lattice around in y (verification strips).
     - ``dtype``: ``jnp.float32`` or ``jnp.float64`` (the latter needs ``jax_enable_x64``).
 
     **Returns** ``(model, history0)``.
@@ -120,7 +122,8 @@ def build_model(
         require_positive("s_c", s_c)
     c0 = micromodulus(material, horizon)
     family, intact = build_family(
-        lattice, horizon, c0, partial_volume=partial_volume, cracks=cracks, no_fail=no_fail, dtype=dtype
+        lattice, horizon, c0, partial_volume=partial_volume, cracks=cracks, no_fail=no_fail,
+        periodic_y=periodic_y, dtype=dtype,
     )
     shape = (2,) + lattice.shape
     mask, vel = velocity_bc if velocity_bc is not None else (np.zeros(shape, bool), np.zeros(shape))

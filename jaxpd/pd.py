@@ -37,8 +37,7 @@ class PDForce(eqx.Module):
         surviving ones. Returns ``(force, new_history)``.
         """
         b = self.bonds
-        p = b.halo
-        up = jnp.pad(u, ((0, 0), (2 * p, 2 * p), (2 * p, 2 * p)))
+        up = b.pad(u)
         force = jnp.zeros_like(u)
         new_history = []
         for n, (di, dj) in enumerate(b.offsets):
@@ -47,13 +46,13 @@ class PDForce(eqx.Module):
             w = self.rule.weight(h, self.s_c, u.dtype)
             new_history.append(h)
             f = (b.stiffness[n] * s * w)[None] * b.unit[n][:, None, None]
-            force = force + b.interior(f) - b.interior(f, -di, -dj)
+            force = force + b.interior(f) - b.reaction(f, di, dj)
         return force * self.rows, jnp.stack(new_history)
 
     def energy(self, u: jnp.ndarray, history: jnp.ndarray) -> jnp.ndarray:
         """Elastic energy ½ Σ_bonds c0 V_k V_j β s² |ξ| (J) of the intact bonds (no breaking)."""
         b = self.bonds
-        up = jnp.pad(u, ((0, 0), (2 * b.halo, 2 * b.halo), (2 * b.halo, 2 * b.halo)))
+        up = b.pad(u)
         total = jnp.zeros((), u.dtype)
         for n in range(b.n_offsets):
             s = b.stretch(up, n)

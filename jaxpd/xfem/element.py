@@ -17,18 +17,20 @@ CORNERS = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
 CORNER_OFFSETS = np.array([[0, 0], [0, 1], [1, 1], [1, 0]])
 
 
-def constitutive_matrix(E, nu, plane_stress: bool = True) -> jnp.ndarray:
+def constitutive_matrix(E, nu, plane_stress: bool = True, xp=jnp):
     """Isotropic elasticity matrix D (Pa), shape (3, 3), Voigt order (xx, yy, xy) with engineering shear.
 
-    ``plane_stress=False`` gives plane strain.
+    ``plane_stress=False`` gives plane strain. ``xp=numpy`` builds it on the host in float64.
     """
-    E, nu = jnp.asarray(E), jnp.asarray(nu)
+    E, nu = xp.asarray(E, dtype=None if xp is jnp else float), xp.asarray(nu, dtype=None if xp is jnp else float)
     if plane_stress:
         c, lam = E / (1 - nu**2), nu
     else:
         c, lam = E * (1 - nu) / ((1 + nu) * (1 - 2 * nu)), nu / (1 - nu)
-    one, zero = jnp.ones_like(c), jnp.zeros_like(c)
-    return c * jnp.array([[one, lam * one, zero], [lam * one, one, zero], [zero, zero, (1 - lam) / 2 * one]])
+    one, zero = xp.ones_like(c), xp.zeros_like(c)
+    return c * xp.stack(
+        [xp.stack([one, lam * one, zero]), xp.stack([lam * one, one, zero]), xp.stack([zero, zero, (1 - lam) / 2 * one])]
+    )
 
 
 def shape_functions(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -41,17 +43,17 @@ def shape_functions(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return values, grads
 
 
-def strain_operator(grads: jnp.ndarray) -> jnp.ndarray:
+def strain_operator(grads, xp=jnp):
     """Strain-displacement matrix B, shape (..., 3, 2 S), from scalar basis gradients (..., S, 2) (1/m).
 
     Column ``2 s + c`` maps component ``c`` of basis function ``s`` to (ε_xx, ε_yy, γ_xy).
     """
     gx, gy = grads[..., 0], grads[..., 1]
-    zero = jnp.zeros_like(gx)
-    row_x = jnp.stack([gx, zero], axis=-1)
-    row_y = jnp.stack([zero, gy], axis=-1)
-    row_xy = jnp.stack([gy, gx], axis=-1)
-    return jnp.stack([row_x, row_y, row_xy], axis=-3).reshape(*gx.shape[:-1], 3, 2 * gx.shape[-1])
+    zero = xp.zeros_like(gx)
+    row_x = xp.stack([gx, zero], axis=-1)
+    row_y = xp.stack([zero, gy], axis=-1)
+    row_xy = xp.stack([gy, gx], axis=-1)
+    return xp.stack([row_x, row_y, row_xy], axis=-3).reshape(*gx.shape[:-1], 3, 2 * gx.shape[-1])
 
 
 def q4_stiffness(E, nu, dx, thickness, plane_stress: bool = True) -> jnp.ndarray:

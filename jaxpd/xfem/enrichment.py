@@ -1,0 +1,172 @@
+"""Padded enriched-element blocks (host build) and their internal force (jax).
+
+Degrees of freedom of the XFE part:
+
+- ``u`` (2, ny, nx) (m): standard dofs on the lattice (a node's displacement, since ψ_a(x_a) = 0);
+- ``a`` (capacity, 2) (m): the enriched-dof table, one row per Heaviside node and four rows per
+  tip-enriched node (one per branch function); ``Enrichment.dof_node`` / ``dof_kind`` say which.
+  Padded rows (``dof_node == n_nodes``) stay zero.
+
+Enriched elements carry their full element stiffness (standard + enriched) and are removed from
+``Enrichment.standard_mask``, the mask to pass to :func:`~jaxpd.xfem.element.standard_force`.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxpd.materials import Material
+from jaxpd.xfem.basis import HEAVISIDE_WIDTH, TIP_WIDTH, element_basis, element_rule
+from jaxpd.xfem.cut import EnrichmentLayout
+from jaxpd.xfem.element import constitutive_matrix, strain_operator
+
+
+class EnrichedBlock(eqx.Module):
+    """``n_e`` padded enriched elements with ``M`` enriched functions each (element width W = 2 (4 + M)).
+
+    - ``nodes`` (n_e, 4) int32: corner node ids ``j * nx + i``; padded elements hold ``n_nodes``.
+    - ``rows`` (n_e, M) int32: enriched-dof rows of the element's enriched functions; inactive or padded
+      entries hold the table capacity (out of range: gathers read 0, scatters drop them).
+    - ``stiffness`` (n_e, W, W) (N/m), dof order ``2 s + c`` (see :mod:`jaxpd.xfem.basis`).
+    - ``mass_fraction`` (n_e, W): 1 for standard dofs, (1/A) ∫ ψ² dA for enriched ones (paper Eq. 21).
+    """
+
+    nodes: jnp.ndarray
+    rows: jnp.ndarray
+    stiffness: jnp.ndarray
+    mass_fraction: jnp.ndarray
+
+
+class Enrichment(eqx.Module):
+    """Enriched discretisation of one XFE region.
+
+    - ``heaviside``: block of elements with Heaviside functions only (M = 4, W = 16).
+    - ``tip``: block of elements touching tip-enriched nodes (M = 20, W = 48).
+    - ``dof_node`` (capacity,) int32: node of each enriched-dof row (``n_nodes`` when padded);
+      ``dof_kind`` (capacity,) int32: 0 Heaviside, k = 1..4 branch function, -1 padded.
+    - ``standard_mask`` (ny - 1, nx - 1) bool: region elements handled by the standard stencil.
+    - ``overflow`` () bool: a table or block was too small and entries were dropped (reallocate).
+    """
+
+    heaviside: EnrichedBlock
+    tip: EnrichedBlock
+    dof_node: jnp.ndarray
+    dof_kind: jnp.ndarray
+    standard_mask: jnp.ndarray
+    overflow: jnp.ndarray
+    shape: tuple[int, int] = eqx.field(static=True)
+
+    @property
+    def capacity(self) -> int:
+        return self.dof_node.shape[0]
+
+    @property
+    def blocks(self) -> tuple[EnrichedBlock, EnrichedBlock]:
+        return (self.heaviside, self.tip)
+
+
+def _block(layout, elements, width, capacity, rows_capacity, D, thickness, order, dtype) -> EnrichedBlock:
+    W = 2 * (4 + width)
+    nodes = np.full((capacity, 4), layout.lattice.n_nodes, np.int32)
+    rows = np.full((capacity, width), rows_capacity, np.int32)
+    stiffness = np.zeros((capacity, W, W))
+    mass = np.zeros((capacity, W))
+    area = layout.lattice.dx**2
+    for slot, (j, i) in enumerate(elements[:capacity]):
+        points, weights = element_rule(layout, int(j), int(i), order)
+        basis = element_basis(layout, int(j), int(i), points)
+        B = strain_operator(basis.grads, xp=np)  # (q, 3, W)
+        stiffness[slot] = thickness * np.einsum("q,qki,kl,qlj->ij", weights, B, D, B)
+        frac = np.concatenate([np.ones(4), weights @ basis.psi**2 / area])
+        mass[slot] = np.repeat(frac, 2)
+        nodes[slot] = basis.nodes
+        rows[slot] = np.where((basis.rows >= 0) & (basis.rows < rows_capacity), basis.rows, rows_capacity)
+    as_float = lambda x: jnp.asarray(x, dtype=dtype)
+    return EnrichedBlock(jnp.asarray(nodes), jnp.asarray(rows), as_float(stiffness), as_float(mass))
+
+
+def build_enrichment(
+    layout: EnrichmentLayout,
+    material: Material,
+    plane_stress: bool = True,
+    capacity: int | None = None,
+    element_capacity: int | None = None,
+    tip_element_capacity: int | None = None,
+    heaviside_order: int = 2,
+    tip_order: int = 8,
+    dtype=None,
+) -> Enrichment:
+    """Element blocks and the enriched-dof table for ``layout`` (see :func:`jaxpd.xfem.cut.classify`).
+
+    **Arguments**
+
+    - ``material``: E, ν and thickness are used (plane stress, or plane strain).
+    - ``capacity``: rows of the enriched-dof table; ``element_capacity`` / ``tip_element_capacity``:
+      slots of the Heaviside / tip blocks. ``None`` means exactly what ``layout`` needs. Entries that
+      do not fit are dropped and ``overflow`` is set (dropped elements stay standard elements).
+    - ``heaviside_order``, ``tip_order``: collapsed Gauss order per sub-triangle (2 is exact for a
+      straight cut; tip blocks integrate the non-polynomial branch functions).
+    - ``dtype``: float dtype of the arrays (default: jax's default float).
+    """
+    lat = layout.lattice
+    D = np.asarray(constitutive_matrix(material.E, material.nu, plane_stress, xp=np))
+    h = float(np.asarray(material.thickness))
+    heav = layout.elements[~layout.element_tip]
+    tips = layout.elements[layout.element_tip]
+    cap = layout.n_rows if capacity is None else int(capacity)
+    cap_h = len(heav) if element_capacity is None else int(element_capacity)
+    cap_t = len(tips) if tip_element_capacity is None else int(tip_element_capacity)
+    overflow = layout.n_rows > cap or len(heav) > cap_h or len(tips) > cap_t
+    blocks = [
+        _block(layout, els, width, c, cap, D, h, order, dtype)
+        for els, width, c, order in ((heav, HEAVISIDE_WIDTH, cap_h, heaviside_order), (tips, TIP_WIDTH, cap_t, tip_order))
+    ]
+    placed = np.zeros_like(layout.element_mask)
+    for els, c in ((heav, cap_h), (tips, cap_t)):
+        placed[els[:c, 0], els[:c, 1]] = True
+    dof_node = np.full(cap, lat.n_nodes, np.int32)
+    dof_kind = np.full(cap, -1, np.int32)
+    n = min(cap, layout.n_rows)
+    dof_node[:n], dof_kind[:n] = layout.dof_node[:n], layout.dof_kind[:n]
+    return Enrichment(
+        heaviside=blocks[0],
+        tip=blocks[1],
+        dof_node=jnp.asarray(dof_node),
+        dof_kind=jnp.asarray(dof_kind),
+        standard_mask=jnp.asarray(layout.element_mask & ~placed),
+        overflow=jnp.asarray(overflow),
+        shape=lat.shape,
+    )
+
+
+def enriched_force(u: jnp.ndarray, a: jnp.ndarray, enrichment: Enrichment, row_active=None):
+    """Internal force K d (N) of the enriched elements.
+
+    **Arguments**
+
+    - ``u``: standard dofs (2, ny, nx) (m); ``a``: enriched dofs (capacity, 2) (m).
+    - ``row_active``: optional (ny, nx) bool; standard rows of nodes where it is False are zeroed
+      (PD nodes of the coupling elements, paper Eqs. 32–34); their enriched rows are kept.
+
+    **Returns** ``(f_u, f_a)``: forces on the standard dofs (2, ny, nx) and enriched dofs (capacity, 2).
+    """
+    ny, nx = enrichment.shape
+    n_nodes = ny * nx
+    u_nodes = u.reshape(2, n_nodes).T
+    f_nodes = jnp.zeros_like(u_nodes)
+    f_a = jnp.zeros_like(a)
+    for block in enrichment.blocks:
+        n_e, width = block.rows.shape
+        if n_e == 0:
+            continue
+        du = jnp.take(u_nodes, block.nodes, axis=0, mode="fill", fill_value=0)
+        da = jnp.take(a, block.rows, axis=0, mode="fill", fill_value=0)
+        d = jnp.concatenate([du, da], axis=1).reshape(n_e, -1)
+        f = jnp.einsum("eij,ej->ei", block.stiffness.astype(u.dtype), d).reshape(n_e, 4 + width, 2)
+        f_nodes = f_nodes + jax.ops.segment_sum(f[:, :4].reshape(-1, 2), block.nodes.ravel(), n_nodes)
+        f_a = f_a + jax.ops.segment_sum(f[:, 4:].reshape(-1, 2), block.rows.ravel(), enrichment.capacity)
+    f_u = f_nodes.T.reshape(2, ny, nx)
+    return (f_u if row_active is None else f_u * row_active.astype(u.dtype)), f_a

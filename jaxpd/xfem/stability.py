@@ -1,0 +1,45 @@
+"""Critical explicit time step of a lumped-mass system by matrix-free power iteration."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+
+def max_eigenvalue(apply_k: Callable, mass, x0, n_iter: int = 2000) -> jnp.ndarray:
+    """Largest eigenvalue (1/s²) of M⁻¹ K by power iteration on M^-1/2 K M^-1/2.
+
+    **Arguments**
+
+    - ``apply_k``: ``x -> K x`` on a pytree of dofs (e.g. displacements (m) to forces (N)).
+    - ``mass``: pytree of lumped masses (kg), each leaf broadcastable to the matching leaf of ``x0``;
+      dofs with zero mass are left out.
+    - ``x0``: starting pytree (random, so it contains the highest mode); ``n_iter``: iterations.
+
+    The Rayleigh quotient approaches λ_max from below, so the step derived from it is an upper
+    estimate; the error falls like 1/n_iter when the top of the spectrum is dense.
+    """
+    s = jax.tree.map(lambda m, x: jnp.broadcast_to(jnp.where(m > 0, 1 / jnp.sqrt(jnp.where(m > 0, m, 1)), 0), x.shape), mass, x0)
+
+    def op(x):
+        return jax.tree.map(jnp.multiply, s, apply_k(jax.tree.map(jnp.multiply, s, x)))
+
+    def dot(x, y):
+        return sum(jnp.vdot(a, b) for a, b in zip(jax.tree.leaves(x), jax.tree.leaves(y)))
+
+    def normalise(x):
+        norm = jnp.sqrt(dot(x, x))
+        return jax.tree.map(lambda a: a / norm, x)
+
+    def body(_, x):
+        return normalise(op(x))
+
+    x = jax.lax.fori_loop(0, n_iter, body, normalise(op(x0)))
+    return dot(x, op(x))
+
+
+def critical_time_step(apply_k: Callable, mass, x0, n_iter: int = 2000) -> jnp.ndarray:
+    """Central-difference stability limit Δt_crit = 2 / sqrt(λ_max(M⁻¹ K)) (s); see :func:`max_eigenvalue`."""
+    return 2 / jnp.sqrt(max_eigenvalue(apply_k, mass, x0, n_iter))

@@ -1,0 +1,80 @@
+"""Benchmark the pure-PD engine on the branching plate (paper case 3 by default).
+
+Prints, as its last line, a JSON list with one object per dtype: dtype, n_nodes, n_steps,
+n_bonds, bond_updates_per_s (directed: each bond counted from both ends, median of --repeats
+runs), wall_s (whole run incl. compile, median), compile_s, steps_per_s, peak_rss_mb.
+Each measurement runs in a fresh subprocess so compile time and peak RSS are honest.
+
+    python scripts/bench_pd.py [--case 3] [--steps 1840] [--repeats 3] [--dtypes float32 float64]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+
+WORKER = r"""
+import json, resource, sys, time
+import jax
+dtype, case, steps = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+if dtype == "float64":
+    jax.config.update("jax_enable_x64", True)
+import jaxpd
+t0 = time.perf_counter()
+sim = jaxpd.branching(case, dtype=dtype, t_end=steps * 25e-9)
+t_build = time.perf_counter() - t0
+model, state = sim.model, sim.state
+t1 = time.perf_counter()
+compiled = jaxpd.advance.lower(model, state, sim.dt, steps).compile()
+t_compile = time.perf_counter() - t1
+t2 = time.perf_counter()
+out = compiled(model, state, sim.dt)
+jax.block_until_ready(out)
+t_run = time.perf_counter() - t2
+assert int(out.failed_step) < 0
+n_bonds = int(model.pd.bonds.family.sum())
+print(json.dumps(dict(dtype=dtype, n_nodes=model.lattice.n_nodes, n_steps=steps, n_bonds=n_bonds,
+                      build_s=t_build, compile_s=t_compile, run_s=t_run,
+                      wall_s=time.perf_counter() - t0,
+                      peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)))
+"""
+
+
+def measure(dtype: str, case: int, steps: int) -> dict:
+    out = subprocess.run([sys.executable, "-c", WORKER, dtype, str(case), str(steps)], check=True,
+                         capture_output=True, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--case", type=int, default=3, choices=[1, 2, 3])
+    ap.add_argument("--steps", type=int, default=1840)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--dtypes", nargs="+", default=["float32", "float64"])
+    args = ap.parse_args()
+    rows = []
+    for dtype in args.dtypes:
+        runs = [measure(dtype, args.case, args.steps) for _ in range(args.repeats)]
+        run_s = statistics.median(r["run_s"] for r in runs)
+        first = runs[0]
+        row = dict(
+            dtype=dtype, case=args.case, n_nodes=first["n_nodes"], n_steps=args.steps, n_bonds=first["n_bonds"],
+            bond_updates_per_s=2 * first["n_bonds"] * args.steps / run_s,
+            steps_per_s=args.steps / run_s, run_s=run_s,
+            wall_s=statistics.median(r["wall_s"] for r in runs),
+            compile_s=statistics.median(r["compile_s"] for r in runs),
+            build_s=statistics.median(r["build_s"] for r in runs),
+            peak_rss_mb=max(r["peak_rss_mb"] for r in runs),
+            repeats=args.repeats,
+        )
+        print(json.dumps(row), file=sys.stderr)
+        rows.append(row)
+    print(json.dumps(rows))
+
+
+if __name__ == "__main__":
+    main()

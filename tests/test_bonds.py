@@ -1,0 +1,63 @@
+import numpy as np
+import pytest
+
+import jaxpd
+from jaxpd.bonds import half_offsets
+
+
+def _family(dx=1e-3, m=4, **kw):
+    lattice = jaxpd.Lattice(nx=30, ny=30, dx=dx, thickness=1e-3)
+    return lattice, jaxpd.build_family(lattice, m * dx, 1.0, **kw)
+
+
+def test_interior_node_has_48_bonds_at_m4():
+    assert 2 * len(half_offsets(4e-3, 1e-3)) == 48
+    _, (fam, _) = _family()
+    n = np.asarray(fam.n_family())
+    assert n[15, 15] == 48
+    assert n[0, 0] < n[0, 15] < 48  # corner and edge nodes have fewer bonds
+
+
+def test_linear_partial_volume_reaches_68_neighbours():
+    assert 2 * len(half_offsets(4e-3, 1e-3, "linear")) == 68
+
+
+def test_each_bond_is_stored_once():
+    lattice, (fam, _) = _family()
+    # every interior node owns half its bonds: total stored = sum over nodes of n_family / 2
+    assert int(np.asarray(fam.family).sum()) * 2 == int(np.asarray(fam.n_family()).sum())
+
+
+def test_precrack_removes_crossing_bonds_and_gives_reference_damage():
+    sim = jaxpd.branching(1)
+    damage = np.asarray(sim.model.damage(sim.state.bonds))
+    # nodes next to the notch (far from its tip): 20 of 48 bonds cut; next row 13/48
+    assert damage[19, 20] == pytest.approx(20 / 48, abs=1e-6)
+    assert damage[20, 20] == pytest.approx(20 / 48, abs=1e-6)
+    assert damage[18, 20] == pytest.approx(13 / 48, abs=1e-6)
+    assert damage[19, 60] == 0.0  # ahead of the notch tip
+
+
+@pytest.mark.parametrize("case, expected_ns", [(1, 271.1), (2, 135.6), (3, 67.8)])
+def test_stable_step_matches_silling_askari(case, expected_ns):
+    sim = jaxpd.branching(case, t_end=1e-7)
+    assert sim.model.stable_dt() * 1e9 == pytest.approx(expected_ns, abs=0.1)
+
+
+def test_crack_outside_plate_is_refused():
+    lattice = jaxpd.Lattice(nx=10, ny=10, dx=1e-3, thickness=1e-3)
+    with pytest.raises(ValueError, match="crack end point .* must lie inside the plate"):
+        jaxpd.build_family(lattice, 3e-3, 1.0, cracks=(jaxpd.Segment((0, 5e-3), (20e-3, 5e-3)),))
+
+
+def test_horizon_below_dx_is_refused():
+    lattice = jaxpd.Lattice(nx=10, ny=10, dx=1e-3, thickness=1e-3)
+    with pytest.raises(ValueError, match="horizon must be >= dx"):
+        jaxpd.build_family(lattice, 0.5e-3, 1.0)
+
+
+def test_segment_crossing():
+    seg = jaxpd.Segment((0.0, 0.0), (1.0, 0.0))
+    p = np.array([[0.5, -0.5], [0.5, 0.5], [1.5, -0.5]])
+    q = np.array([[0.5, 0.5], [0.6, 0.9], [1.5, 0.5]])
+    assert seg.crosses(p, q).tolist() == [True, False, False]

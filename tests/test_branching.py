@@ -1,0 +1,67 @@
+"""The Ha & Bobaru branching plate and the soda-lime crack-speed plate, pure PD (REFERENCE.md §2)."""
+
+import functools
+
+import numpy as np
+import pytest
+
+import jaxpd
+from jaxpd.observe import mirror_asymmetry
+
+C_R_SODA_LIME = jaxpd.rayleigh_speed(jaxpd.soda_lime())  # ν = 1/3: 3058 m/s, the lower value
+
+
+@functools.cache
+def _run(name, case, dtype="float32"):
+    return jaxpd.run(jaxpd.get_case(name, case=case, dtype=dtype), progress=False)
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_branching_plate_pd(case):
+    result = _run("branching", case)
+    s = result.summary
+    assert 64e-3 <= s["branch_x_m"] <= 76e-3
+    assert len(s["tip_x_m"]) == 2
+    for tip in s["tip_x_m"]:
+        assert 88e-3 <= tip <= 100e-3
+    tips_y = sorted(s["cracks"][0]["tip_y_m"])
+    assert tips_y[0] < 20e-3 < tips_y[1]  # one branch above, one below the notch line
+
+
+def test_no_growth_before_first_wave_reaches_tip():
+    sim = jaxpd.branching(1, t_end=6e-6, dump_interval=0.5e-6)
+    result = jaxpd.run(sim, progress=False)
+    early = result.times < 3.5e-6
+    assert np.all(result.n_broken[early] == result.n_broken[0])
+    assert result.n_broken[-1] >= result.n_broken[0]  # sanity: the count is live
+
+
+def test_branching_float64_is_mirror_symmetric_and_matches_float32(x64):
+    r64 = _run("branching", 1, "float64")
+    r32 = _run("branching", 1)
+    assert mirror_asymmetry(r64.damage[-1]) == 0.0
+    assert abs(r64.summary["branch_x_m"] - r32.summary["branch_x_m"]) <= 2 * 1e-3
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_soda_lime_crack_speed(case):
+    s = _run("crack_speed", case).summary
+    speeds = np.array([v for v in s["cracks"][0]["speeds_m_s"] if v is not None])
+    assert np.all(speeds < C_R_SODA_LIME)
+    if case >= 2:  # case 1 is quantised in 500 m/s steps (REFERENCE §7): reported, not bounded
+        assert 1450 <= s["max_speed_m_s"] <= 2000
+
+
+@pytest.mark.slow
+def test_branching_plate_pd_case3():
+    s = _run("branching", 3).summary
+    assert 64e-3 <= s["branch_x_m"] <= 76e-3
+    assert all(88e-3 <= tip <= 100e-3 for tip in s["tip_x_m"])
+
+
+@pytest.mark.slow
+def test_soda_lime_crack_speed_case3():
+    s = _run("crack_speed", 3).summary
+    speeds = np.array([v for v in s["cracks"][0]["speeds_m_s"] if v is not None])
+    assert 1450 <= s["max_speed_m_s"] <= 2000
+    assert np.all(speeds < C_R_SODA_LIME)

@@ -1,0 +1,95 @@
+"""The `jaxpd` command, the HDF5 output and the error paths."""
+
+import json
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+import jaxpd
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "jaxpd.cli", *args], capture_output=True, text=True)
+
+
+def test_run_and_info_json(tmp_path):
+    out = tmp_path / "b.h5"
+    proc = _cli("run", "branching", "--case", "1", "--t-end", "4e-6", "--out", str(out), "--json", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    for key in ("n_nodes", "n_bonds", "n_steps", "wall_s", "branch_x_m", "tip_x_m", "max_speed_m_s", "dtype"):
+        assert key in summary
+    assert summary["n_nodes"] == 4000 and summary["n_steps"] == 160 and summary["dtype"] == "float32"
+    info = _cli("info", str(out), "--json")
+    assert info.returncode == 0, info.stderr
+    back = json.loads(info.stdout)
+    assert back["n_steps"] == 160 and back["tip_x_m"] == summary["tip_x_m"]
+    data = jaxpd.read(out)
+    assert data.damage.shape == (3, 40, 100)  # dumps at 0, 2, 4 µs
+    np.testing.assert_allclose(data.times, [0.0, 2e-6, 4e-6], rtol=1e-12)
+    assert data.config["paper_case"] == 1 and data.version == jaxpd.__version__
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["run", "nocase"], "invalid choice"),
+        (["run", "branching", "--case", "7"], "invalid choice"),
+        (["run", "branching", "--bogus"], "unrecognized arguments"),
+        (["run", "branching", "--dx", "0"], "dx must be > 0"),
+        (["run", "branching", "--dx", "1e-3", "--horizon", "0.5e-3"], "horizon must be >= dx"),
+        (["run", "branching", "--t-end", "0"], "t_end must be > 0"),
+        (["run", "branching", "--t-end", "-1"], "t_end must be > 0"),
+        (["run", "branching", "--dt", "1e-6"], "dt must be <= the stable step"),
+        (["run", "branching", "--dtype", "float16"], "invalid choice"),
+    ],
+)
+def test_bad_cli_input_is_one_line_exit_2(args, words, tmp_path):
+    proc = _cli(*args, "--out", str(tmp_path / "x.h5")) if args[0] == "run" else _cli(*args)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr
+    assert words in lines[0]
+
+
+def test_info_refuses_unreadable_and_foreign_files(tmp_path):
+    junk = tmp_path / "junk.h5"
+    junk.write_text("not hdf5")
+    foreign = tmp_path / "foreign.h5"
+    with h5py.File(foreign, "w") as f:
+        f["x"] = np.zeros(3)
+    for path, words in ((junk, "not a readable HDF5 file"), (foreign, "not a jaxpd output file"),
+                        (tmp_path / "missing.h5", "not a readable HDF5 file")):
+        proc = _cli("info", str(path))
+        assert proc.returncode == 2
+        assert len(proc.stderr.strip().splitlines()) == 1 and words in proc.stderr
+
+
+def test_python_api_errors_name_the_parameter():
+    with pytest.raises(ValueError, match="dt must be <= the stable step"):
+        jaxpd.branching(1, dt=1e-6)
+    with pytest.raises(ValueError, match="t_end must be > 0"):
+        jaxpd.branching(1, t_end=0.0)
+    with pytest.raises(ValueError, match="case must be one of 1, 2, 3"):
+        jaxpd.branching(4)
+    with pytest.raises(ValueError, match="case name must be one of"):
+        jaxpd.get_case("nope")
+    with pytest.raises(ValueError, match="dx must be > 0"):
+        jaxpd.Lattice.rectangle(0.1, 0.04, -1e-3, 1e-3)
+
+
+def test_instability_stops_the_run_and_keeps_earlier_dumps(tmp_path):
+    out = tmp_path / "unstable.h5"
+    sim = jaxpd.branching(1, dt=1.2e-6, t_end=400e-6, dump_interval=12e-6, allow_unstable=True)
+    with pytest.raises(jaxpd.InstabilityError, match=r"at step \d+") as err:
+        jaxpd.run(sim, out, progress=False)
+    data = jaxpd.read(out)
+    assert data.damage.shape[0] >= 1
+    assert np.all(data.steps < err.value.step)  # every dump kept is from before the bad step
+    assert np.all(np.isfinite(data.damage))
+    proc = _cli("run", "branching", "--dt", "1.2e-6", "--t-end", "400e-6", "--dump-interval", "12e-6",
+                "--allow-unstable", "--quiet", "--out", str(tmp_path / "u2.h5"))
+    assert proc.returncode == 3 and "unstable" in proc.stderr and "Traceback" not in proc.stderr

@@ -1,0 +1,51 @@
+import numpy as np
+import pytest
+
+import jaxpd
+
+# REFERENCE.md §1 (h = 1 mm): (material, delta, c0, s_c)
+TABLE = [
+    (jaxpd.duran50, 4e-3, 2.9096e21, 1.0467e-3),
+    (jaxpd.duran50, 2e-3, 2.3276e22, 1.4802e-3),
+    (jaxpd.duran50, 1e-3, 1.8621e23, 2.0934e-3),
+    (jaxpd.soda_lime, 4e-3, 3.2229e21, 8.0901e-4),
+    (jaxpd.soda_lime, 2e-3, 2.5783e22, 1.1441e-3),
+    (jaxpd.soda_lime, 1e-3, 2.0626e23, 1.6180e-3),
+    (jaxpd.maraging_steel, 2e-3, 6.8039e22, 9.0256e-3),
+]
+
+
+@pytest.mark.parametrize("make, delta, c0, sc", TABLE)
+def test_pd_constants_match_reference(make, delta, c0, sc):
+    mat = make()
+    assert float(jaxpd.micromodulus(mat, delta)) == pytest.approx(c0, rel=1e-4)
+    assert float(jaxpd.critical_stretch(mat, delta)) == pytest.approx(sc, rel=1e-4)
+
+
+@pytest.mark.parametrize(
+    "make, nu, expected",
+    [(jaxpd.soda_lime, 0.22, 3156), (jaxpd.soda_lime, 1 / 3, 3058), (jaxpd.maraging_steel, 0.3, 2769),
+     (jaxpd.maraging_steel, 1 / 3, 2744), (jaxpd.duran50, 0.2, 3151)],
+)
+def test_rayleigh_speed(make, nu, expected):
+    assert jaxpd.rayleigh_speed(make().replace(nu=nu)) == pytest.approx(expected, abs=1.0)
+
+
+@pytest.mark.parametrize(
+    "field, value, words",
+    [("E", 0.0, "E must be > 0"), ("rho", -1.0, "rho must be > 0"), ("G_c", 0.0, "G_c must be > 0"),
+     ("thickness", 0.0, "thickness must be > 0"), ("nu", 0.5, "nu must be in (-1.0, 0.5)"),
+     ("nu", -1.0, "nu must be in (-1.0, 0.5)")],
+)
+def test_bad_material_is_refused(field, value, words):
+    with pytest.raises(ValueError, match=words.replace("(", r"\(").replace(")", r"\)")):
+        jaxpd.duran50().replace(**{field: value})
+
+
+def test_material_is_a_differentiable_pytree():
+    import jax
+
+    grad = jax.grad(lambda E: jaxpd.critical_stretch(jaxpd.duran50().replace(E=E), 4e-3))(65e9)
+    sc = float(jaxpd.critical_stretch(jaxpd.duran50(), 4e-3))
+    assert float(grad) == pytest.approx(-0.5 * sc / 65e9, rel=1e-4)
+    assert np.isfinite(float(grad))
