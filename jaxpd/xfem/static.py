@@ -51,7 +51,7 @@ def _dofs(nodes: np.ndarray, rows: np.ndarray, n_nodes: int) -> np.ndarray:
     """Global dofs (n_e, W) of element dofs ``2 s + c``."""
     std = np.stack([nodes, nodes + n_nodes], axis=-1)
     enr = np.stack([2 * n_nodes + 2 * rows, 2 * n_nodes + 2 * rows + 1], axis=-1)
-    return np.concatenate([std, enr], axis=1).reshape(len(nodes), -1)
+    return np.concatenate([std, enr], axis=1).reshape(len(nodes), 2 * (nodes.shape[1] + rows.shape[1]))
 
 
 def solve_static(k_e, enrichment: Enrichment, fixed: np.ndarray, values: np.ndarray, loads: np.ndarray) -> StaticSolution:
