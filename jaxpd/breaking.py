@@ -9,6 +9,7 @@ from __future__ import annotations
 import abc
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 
 
@@ -42,3 +43,57 @@ class HardBreaking(BreakingRule):
 
     def weight(self, history, s_c, dtype):
         return history.astype(dtype)
+
+
+#: History value of a bond that starts broken (pre-crack) under a relaxed rule: far above any s_c,
+#: finite so that gradients through the sigmoid stay exactly zero instead of NaN.
+_BROKEN_STRETCH = 1.0e3
+
+
+class _MaxStretchRule(BreakingRule):
+    """Shared history of the relaxed rules: the largest stretch a bond has seen, s_max."""
+
+    tau: float = 0.05
+
+    def initial(self, intact, dtype):
+        return jnp.where(jnp.asarray(intact, bool), 0.0, _BROKEN_STRETCH).astype(dtype)
+
+    def update(self, history, stretch, s_c, breakable):
+        return jnp.where(breakable, jnp.maximum(history, stretch), history)
+
+
+class SigmoidBreaking(_MaxStretchRule):
+    """Relaxed breaking μ = σ((s_c − s_max)/(τ s_c)): smooth in s_c, E and the load.
+
+    ``tau`` (dimensionless) sets the width of the transition relative to s_c; μ → the hard rule
+    as τ → 0. Bonds that may not break keep s_max = 0, i.e. μ = σ(1/τ) ≈ 1.
+    """
+
+    def weight(self, history, s_c, dtype):
+        return jax.nn.sigmoid((s_c - history) / (self.tau * s_c)).astype(dtype)
+
+
+@jax.custom_jvp
+def _straight_through(s_c, s_max, tau):
+    return (s_max < s_c).astype(s_max.dtype)
+
+
+@_straight_through.defjvp
+def _straight_through_jvp(primals, tangents):
+    s_c, s_max, tau = primals
+    ds_c, ds_max, _ = tangents
+    z = (s_c - s_max) / (tau * s_c)
+    slope = jax.nn.sigmoid(z) * (1 - jax.nn.sigmoid(z))
+    dz = (ds_c - ds_max) / (tau * s_c) - z * ds_c / s_c
+    return _straight_through(s_c, s_max, tau), slope * dz
+
+
+class StraightThroughBreaking(_MaxStretchRule):
+    """Hard breaking forward (μ = 1 until s_max ≥ s_c), the sigmoid's tangent backward.
+
+    Written with ``jax.custom_jvp``, so both ``jax.jvp`` and ``jax.grad`` work.
+    """
+
+    def weight(self, history, s_c, dtype):
+        s_c = jnp.asarray(s_c, history.dtype)
+        return _straight_through(s_c, history, jnp.asarray(self.tau, history.dtype)).astype(dtype)

@@ -26,8 +26,8 @@ def setup(segment, tip):
     return lat, layout, xfem.build_enrichment(layout, mat), xfem.q4_stiffness(E, NU, DX, H)
 
 
-THROUGH = Segment((0.0, 3.3e-3), (N * DX, 10.1e-3))  # slanted, across the whole mesh
-INNER = Segment((0.0, 4.1e-3), (8.4e-3, 8.7e-3))  # tip inside the mesh
+THROUGH = Segment((0.0, 2.5e-3), (N * DX, 9.5e-3))  # slanted, across the whole mesh
+INNER = Segment((0.0, 3.5e-3), (8.8e-3, 7.9e-3))  # tip inside the mesh
 
 
 def linear_field(lat, grad):
@@ -60,7 +60,9 @@ def test_static_solve_reproduces_crack_compatible_linear_field(segment, tip):
     fixed = np.zeros((2, N, N), bool)
     fixed[:, [0, -1], :] = True
     fixed[:, :, [0, -1]] = True
-    sol = xfem.solve_static(k, enr, fixed, exact, np.zeros((2, N, N)))
+    boundary = fixed[0].ravel()
+    rows_on_boundary = boundary[np.minimum(np.asarray(enr.dof_node), N * N - 1)]
+    sol = xfem.solve_static(k, enr, fixed, exact, np.zeros((2, N, N)), fixed_rows=rows_on_boundary)
     assert np.abs(sol.u - exact).max() < 1e-10 * np.abs(exact).max()
     assert np.abs(sol.a).max() < 1e-10 * np.abs(exact).max()
     assert layout.n_rows > 0 and (len(layout.tips) == 1) == tip

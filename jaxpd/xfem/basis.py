@@ -119,16 +119,24 @@ def element_rule(layout: EnrichmentLayout, j: int, i: int, order: int) -> tuple[
     crack = int(layout.element_crack[e])
     seg = layout.cracks[crack]
     tip = next((t for t in layout.tips if t.element == (j, i)), None)
-    if tip is not None:
+    if tip is not None:  # fan from the tip, with the √r substitution
         t0, t1 = clip_segment(seg, square[0], square[2])
         t_entry = t0 if np.allclose(tip.point, seg.end) else t1
         entry = np.asarray(seg.start, float) + t_entry * np.subtract(seg.end, seg.start)
-        triangles = fan(insert_on_boundary(square, entry), apex=tip.point)
+        polygon = insert_on_boundary(square, entry)
+        (x_lo, y_lo), (x_hi, y_hi) = square[0], square[2]
+        for foot in ((tip.point[0], y_lo), (x_hi, tip.point[1]), (tip.point[0], y_hi), (x_lo, tip.point[1])):
+            polygon = insert_on_boundary(polygon, np.asarray(foot))  # keeps each triangle's angle ≤ 90°
+        return rule_on_triangles(fan(polygon, apex=tip.point), order, singular=True)
     elif layout.cut[j, i] == crack:
         tvec = np.subtract(seg.end, seg.start) / np.linalg.norm(np.subtract(seg.end, seg.start))
         normal = np.array([-tvec[1], tvec[0]])
         off = normal @ np.asarray(seg.start, float)
-        triangles = np.concatenate([fan(clip_half_plane(square, normal, off)), fan(clip_half_plane(square, -normal, -off))])
-    else:
-        triangles = fan(square)
+        sides = (clip_half_plane(square, normal, off), clip_half_plane(square, -normal, -off))
+        triangles = np.concatenate([fan(side) for side in sides])
+    else:  # fan from the boundary point nearest the tip, where the branch functions vary fastest
+        centre = square[0] + lat.dx / 2
+        t = min((tp for tp in layout.tips if tp.crack == crack), key=lambda tp: np.linalg.norm(tp.point - centre))
+        near = np.clip(t.point, square[0], square[2])
+        return rule_on_triangles(fan(insert_on_boundary(square, near), apex=near), order, singular=True)
     return rule_on_triangles(triangles, order)

@@ -71,7 +71,8 @@ class EnrichmentLayout:
     def heaviside_row(self) -> dict[tuple[int, int], int]:
         """``(crack, node) → enriched-dof row`` of the Heaviside rows."""
         sel = self.dof_kind == HEAVISIDE
-        return {(int(c), int(n)): int(r) for r, c, n in zip(np.flatnonzero(sel), self.dof_crack[sel], self.dof_node[sel])}
+        rows = zip(np.flatnonzero(sel), self.dof_crack[sel], self.dof_node[sel])
+        return {(int(c), int(n)): int(r) for r, c, n in rows}
 
     @functools.cached_property
     def tip_row(self) -> dict[int, tuple[int, int]]:
@@ -149,7 +150,8 @@ def classify(
     """
     cracks = tuple(cracks)
     mask = np.asarray(element_mask, bool)
-    require(mask.shape == (lattice.ny - 1, lattice.nx - 1), f"element_mask must have shape {(lattice.ny - 1, lattice.nx - 1)}, got {mask.shape}")
+    shape = (lattice.ny - 1, lattice.nx - 1)
+    require(mask.shape == shape, f"element_mask must have shape {shape}, got {mask.shape}")
     lo, hi = element_boxes(lattice)
     tol = 1e-9 * lattice.dx
     nodes_xy = lattice.points()
@@ -159,7 +161,8 @@ def classify(
         t0, t1 = clip_segment(seg, lo, hi)
         length = np.linalg.norm(np.subtract(seg.end, seg.start))
         crossed = mask & (t1 - t0 > tol / length)
-        inside = {end: _strictly_inside(np.asarray(p, float), lo, hi, tol) & mask for end, p in (("start", seg.start), ("end", seg.end))}
+        ends = (("start", seg.start), ("end", seg.end))
+        inside = {end: _strictly_inside(np.asarray(p, float), lo, hi, tol) & mask for end, p in ends}
         jj, ii = np.nonzero(crossed)
         phi, _ = signed_distance(seg, nodes_xy[_corner_nodes(jj, ii, lattice.nx)])
         require(bool(np.all(np.abs(phi) > tol)), f"crack {c} passes through a node: move it off the lattice nodes")
@@ -167,9 +170,12 @@ def classify(
         full = crossed & ~inside["start"] & ~inside["end"]
         require(not np.any(full & (cut >= 0)), f"crack {c} cuts an element already cut by another crack")
         cut[full] = c
-        for end, p in (("start", seg.start), ("end", seg.end)):
+        for end, p in ends:
             if np.any(inside[end]):
-                require(tip_enrichment, f"crack {c} {end} {p} lies inside the XFE region: enable tip_enrichment or end it in PD")
+                require(
+                    tip_enrichment,
+                    f"crack {c} {end} {p} lies inside the XFE region: enable tip_enrichment or end it in PD",
+                )
                 j, i = map(int, np.argwhere(inside[end])[0])
                 other = np.subtract(seg.start if end == "end" else seg.end, p)
                 angle = float(np.arctan2(-other[1], -other[0]))
@@ -206,7 +212,8 @@ def _enrich(lattice, mask, cracks, cut, tips, tip_radius) -> EnrichmentLayout:
         dof_crack += [tip.crack] * (4 * len(tn))
         dof_tip += [t] * (4 * len(tn))
     dof_node = np.asarray(dof_node, int)
-    require(len(np.unique(dof_node[np.asarray(dof_kind) == 1])) == int(np.sum(np.asarray(dof_kind) == 1)), "two crack tips enrich the same node: refine the mesh")
+    first_branch = dof_node[np.asarray(dof_kind) == 1]
+    require(len(np.unique(first_branch)) == len(first_branch), "two crack tips enrich the same node: refine the mesh")
 
     element_crack = -np.ones(mask.shape, int)
     element_tip = np.zeros(mask.shape, bool)
@@ -214,7 +221,8 @@ def _enrich(lattice, mask, cracks, cut, tips, tip_radius) -> EnrichmentLayout:
     corners = _corner_nodes(*np.meshgrid(np.arange(lattice.ny - 1), np.arange(nx - 1), indexing="ij"), nx)
     for tip, tn in zip(tips, tip_nodes):
         touches = mask & np.isin(corners, tn).any(axis=-1)
-        require(not np.any(touches & (element_crack >= 0) & (element_crack != tip.crack)), "an element is enriched by two cracks")
+        clash = touches & (element_crack >= 0) & (element_crack != tip.crack)
+        require(not np.any(clash), "an element is enriched by two cracks")
         element_crack[touches] = tip.crack
         element_tip |= touches
     ej, ei = np.nonzero(element_crack >= 0)

@@ -28,9 +28,8 @@ def constitutive_matrix(E, nu, plane_stress: bool = True, xp=jnp):
     else:
         c, lam = E * (1 - nu) / ((1 + nu) * (1 - 2 * nu)), nu / (1 - nu)
     one, zero = xp.ones_like(c), xp.zeros_like(c)
-    return c * xp.stack(
-        [xp.stack([one, lam * one, zero]), xp.stack([lam * one, one, zero]), xp.stack([zero, zero, (1 - lam) / 2 * one])]
-    )
+    rows = ([one, lam * one, zero], [lam * one, one, zero], [zero, zero, (1 - lam) / 2 * one])
+    return c * xp.stack([xp.stack(row) for row in rows])
 
 
 def shape_functions(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -69,11 +68,6 @@ def q4_stiffness(E, nu, dx, thickness, plane_stress: bool = True) -> jnp.ndarray
     return weight * jnp.einsum("gki,kl,glj->ij", B, d, B)
 
 
-def corner_values(u: jnp.ndarray) -> jnp.ndarray:
-    """Corner values of a grid field ``u`` (C, ny, nx) for every element: (4, C, ny - 1, nx - 1)."""
-    return jnp.stack([u[:, :-1, :-1], u[:, :-1, 1:], u[:, 1:, 1:], u[:, 1:, :-1]])
-
-
 def scatter_corners(f: jnp.ndarray) -> jnp.ndarray:
     """Sum per-element corner values ``f`` (4, C, ny - 1, nx - 1) onto the grid: (C, ny, nx)."""
     pads = [((0, 0), (dj, 1 - dj), (di, 1 - di)) for dj, di in CORNER_OFFSETS]
@@ -83,7 +77,8 @@ def scatter_corners(f: jnp.ndarray) -> jnp.ndarray:
 def standard_force(u: jnp.ndarray, k_e: jnp.ndarray, element_mask: jnp.ndarray, row_active=None) -> jnp.ndarray:
     """Internal nodal force K u (N) of the standard Q4 elements selected by ``element_mask``.
 
-    All elements share the one matrix ``k_e``, applied to shifted slices of the grid (no gathers).
+    All elements share the one matrix ``k_e``: each node sums, over the four elements around it,
+    the 2 × 2 blocks of ``k_e`` times shifted slices of the grid (no gathers, one fused loop).
 
     **Arguments**
 
@@ -95,7 +90,18 @@ def standard_force(u: jnp.ndarray, k_e: jnp.ndarray, element_mask: jnp.ndarray, 
 
     **Returns** the nodal force (2, ny, nx) (N).
     """
+    _, ny, nx = u.shape
     k4 = k_e.reshape(4, 2, 4, 2).astype(u.dtype)
-    f = jnp.einsum("acbd,bdji->acji", k4, corner_values(u)) * element_mask.astype(u.dtype)
-    force = scatter_corners(f)
+    up = jnp.pad(u, ((0, 0), (1, 1), (1, 1)))
+    mp = jnp.pad(element_mask.astype(u.dtype), 1)
+    fx, fy = jnp.zeros((ny, nx), u.dtype), jnp.zeros((ny, nx), u.dtype)
+    for a, (ja, ia) in enumerate(CORNER_OFFSETS):
+        acc = [0.0, 0.0]
+        for b, (jb, ib) in enumerate(CORNER_OFFSETS):  # corner b of the element whose corner a is this node
+            dj, di = int(jb - ja), int(ib - ia)
+            ub = up[:, 1 + dj : 1 + dj + ny, 1 + di : 1 + di + nx]
+            acc = [acc[c] + k4[a, c, b, 0] * ub[0] + k4[a, c, b, 1] * ub[1] for c in range(2)]
+        present = mp[1 - ja : 1 - ja + ny, 1 - ia : 1 - ia + nx]
+        fx, fy = fx + present * acc[0], fy + present * acc[1]
+    force = jnp.stack([fx, fy])
     return force if row_active is None else force * row_active.astype(u.dtype)

@@ -21,7 +21,7 @@ import numpy as np
 from jaxpd.materials import Material
 from jaxpd.xfem.basis import HEAVISIDE_WIDTH, TIP_WIDTH, element_basis, element_rule
 from jaxpd.xfem.cut import EnrichmentLayout
-from jaxpd.xfem.element import constitutive_matrix, strain_operator
+from jaxpd.xfem.element import constitutive_matrix, standard_force, strain_operator
 
 
 class EnrichedBlock(eqx.Module):
@@ -96,7 +96,7 @@ def build_enrichment(
     element_capacity: int | None = None,
     tip_element_capacity: int | None = None,
     heaviside_order: int = 2,
-    tip_order: int = 8,
+    tip_order: int = 16,
     dtype=None,
 ) -> Enrichment:
     """Element blocks and the enriched-dof table for ``layout`` (see :func:`jaxpd.xfem.cut.classify`).
@@ -122,7 +122,10 @@ def build_enrichment(
     overflow = layout.n_rows > cap or len(heav) > cap_h or len(tips) > cap_t
     blocks = [
         _block(layout, els, width, c, cap, D, h, order, dtype)
-        for els, width, c, order in ((heav, HEAVISIDE_WIDTH, cap_h, heaviside_order), (tips, TIP_WIDTH, cap_t, tip_order))
+        for els, width, c, order in (
+            (heav, HEAVISIDE_WIDTH, cap_h, heaviside_order),
+            (tips, TIP_WIDTH, cap_t, tip_order),
+        )
     ]
     placed = np.zeros_like(layout.element_mask)
     for els, c in ((heav, cap_h), (tips, cap_t)):
@@ -142,6 +145,35 @@ def build_enrichment(
     )
 
 
+def _element_forces(u: jnp.ndarray, a: jnp.ndarray, enrichment: Enrichment):
+    """Per block: corner nodes (n_e, 4) and corner forces (2, n_e, 4); and the enriched-dof forces (capacity, 2)."""
+    u_flat = u.reshape(2, -1)
+    f_a = jnp.zeros_like(a)
+    corner_forces = []
+    for block in enrichment.blocks:
+        n_e, width = block.rows.shape
+        if n_e == 0:
+            continue
+        du = jnp.take(u_flat, block.nodes, axis=1, mode="fill", fill_value=0)  # (2, n_e, 4)
+        da = jnp.take(a, block.rows, axis=0, mode="fill", fill_value=0)  # (n_e, M, 2)
+        d = jnp.concatenate([jnp.moveaxis(du, 0, -1), da], axis=1).reshape(n_e, -1)
+        f = jnp.einsum("eij,ej->ei", block.stiffness.astype(u.dtype), d).reshape(n_e, 4 + width, 2)
+        corner_forces.append((block.nodes, jnp.moveaxis(f[:, :4], -1, 0)))
+        f_a = f_a + jax.ops.segment_sum(f[:, 4:].reshape(-1, 2), block.rows.ravel(), enrichment.capacity)
+    return corner_forces, f_a
+
+
+def _add_to_grid(grid: jnp.ndarray, corner_forces) -> jnp.ndarray:
+    flat = grid.reshape(2, -1)
+    for nodes, f in corner_forces:
+        flat = flat.at[:, nodes].add(f, mode="drop")
+    return flat.reshape(grid.shape)
+
+
+def _rows(force: jnp.ndarray, row_active) -> jnp.ndarray:
+    return force if row_active is None else force * row_active.astype(force.dtype)
+
+
 def enriched_force(u: jnp.ndarray, a: jnp.ndarray, enrichment: Enrichment, row_active=None):
     """Internal force K d (N) of the enriched elements.
 
@@ -153,20 +185,16 @@ def enriched_force(u: jnp.ndarray, a: jnp.ndarray, enrichment: Enrichment, row_a
 
     **Returns** ``(f_u, f_a)``: forces on the standard dofs (2, ny, nx) and enriched dofs (capacity, 2).
     """
-    ny, nx = enrichment.shape
-    n_nodes = ny * nx
-    u_nodes = u.reshape(2, n_nodes).T
-    f_nodes = jnp.zeros_like(u_nodes)
-    f_a = jnp.zeros_like(a)
-    for block in enrichment.blocks:
-        n_e, width = block.rows.shape
-        if n_e == 0:
-            continue
-        du = jnp.take(u_nodes, block.nodes, axis=0, mode="fill", fill_value=0)
-        da = jnp.take(a, block.rows, axis=0, mode="fill", fill_value=0)
-        d = jnp.concatenate([du, da], axis=1).reshape(n_e, -1)
-        f = jnp.einsum("eij,ej->ei", block.stiffness.astype(u.dtype), d).reshape(n_e, 4 + width, 2)
-        f_nodes = f_nodes + jax.ops.segment_sum(f[:, :4].reshape(-1, 2), block.nodes.ravel(), n_nodes)
-        f_a = f_a + jax.ops.segment_sum(f[:, 4:].reshape(-1, 2), block.rows.ravel(), enrichment.capacity)
-    f_u = f_nodes.T.reshape(2, ny, nx)
-    return (f_u if row_active is None else f_u * row_active.astype(u.dtype)), f_a
+    corner_forces, f_a = _element_forces(u, a, enrichment)
+    return _rows(_add_to_grid(jnp.zeros_like(u), corner_forces), row_active), f_a
+
+
+def internal_force(u: jnp.ndarray, a: jnp.ndarray, k_e: jnp.ndarray, enrichment: Enrichment, row_active=None):
+    """Internal force of the whole XFE region: standard stencil elements plus enriched blocks.
+
+    Same arguments and returns as :func:`enriched_force`, with ``k_e`` (8, 8) (N/m) the standard
+    element stiffness; the enriched corner forces are scattered straight into the stencil's force.
+    """
+    corner_forces, f_a = _element_forces(u, a, enrichment)
+    grid = _add_to_grid(standard_force(u, k_e, enrichment.standard_mask), corner_forces)
+    return _rows(grid, row_active), f_a

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from jaxpd.materials import Material
-from jaxpd.xfem.basis import element_basis, element_rule
+from jaxpd.xfem.basis import element_basis, element_nodes, element_rule
 from jaxpd.xfem.cut import EnrichmentLayout
 from jaxpd.xfem.element import constitutive_matrix
 
@@ -22,7 +22,7 @@ def _table(layout: EnrichmentLayout, a) -> np.ndarray:
     return out
 
 
-def _element_dofs(layout, basis, u, table) -> np.ndarray:
+def _element_dofs(basis, u, table) -> np.ndarray:
     """Dofs (4 + M, 2) of one element, in the order of its scalar basis."""
     u_nodes = np.asarray(u, float).reshape(2, -1).T
     return np.concatenate([u_nodes[basis.nodes], table[basis.rows]])
@@ -37,7 +37,10 @@ def _owner(layout: EnrichmentLayout, points: np.ndarray) -> np.ndarray:
 
 
 def displacement_at(layout: EnrichmentLayout, u, a, points: np.ndarray, owners: np.ndarray | None = None) -> np.ndarray:
-    """Displacement (q, 2) (m) at ``points`` (q, 2) (m), evaluated in element ``owners`` (q, 2) (default: the containing one)."""
+    """Displacement (q, 2) (m) at ``points`` (q, 2) (m).
+
+    Each point is evaluated in element ``owners`` (q, 2) = (j, i), by default the one containing it.
+    """
     points = np.asarray(points, float)
     owners = _owner(layout, points) if owners is None else owners
     table = _table(layout, a)
@@ -45,7 +48,7 @@ def displacement_at(layout: EnrichmentLayout, u, a, points: np.ndarray, owners: 
     for j, i in np.unique(owners, axis=0):
         sel = np.all(owners == (j, i), axis=1)
         basis = element_basis(layout, int(j), int(i), points[sel])
-        out[sel] = basis.values @ _element_dofs(layout, basis, u, table)
+        out[sel] = basis.values @ _element_dofs(basis, u, table)
     return out
 
 
@@ -62,7 +65,8 @@ def crack_opening(layout: EnrichmentLayout, u, a, crack: int, s: np.ndarray) -> 
     points = start + np.asarray(s, float)[:, None] * t
     owners = _owner(layout, points)
     eps = 1e-7 * layout.lattice.dx
-    jump = displacement_at(layout, u, a, points + eps * n, owners) - displacement_at(layout, u, a, points - eps * n, owners)
+    plus = displacement_at(layout, u, a, points + eps * n, owners)
+    jump = plus - displacement_at(layout, u, a, points - eps * n, owners)
     return np.stack([jump @ t, jump @ n], axis=1)
 
 
@@ -115,17 +119,16 @@ def stress_intensity(
     table = _table(layout, a)
     total = np.zeros(2)
     for j, i in np.argwhere(layout.element_mask):
-        basis_nodes = np.array([j * lat.nx + i, j * lat.nx + i + 1, (j + 1) * lat.nx + i + 1, (j + 1) * lat.nx + i])
-        qe = q_nodes[basis_nodes]
+        qe = q_nodes[element_nodes(layout, int(j), int(i))]
         if qe.min() == qe.max():
             continue
         points, weights = element_rule(layout, int(j), int(i), order)
         basis = element_basis(layout, int(j), int(i), points)
-        grad_u = np.einsum("sc,qsk->qck", _element_dofs(layout, basis, u, table), basis.grads)
+        grad_u = np.einsum("sc,qsk->qck", _element_dofs(basis, u, table), basis.grads)
         strain = np.stack([grad_u[:, 0, 0], grad_u[:, 1, 1], grad_u[:, 0, 1] + grad_u[:, 1, 0]], axis=1)
         sv = strain @ D.T
         sigma = np.stack([np.stack([sv[:, 0], sv[:, 2]], -1), np.stack([sv[:, 2], sv[:, 1]], -1)], -2)
-        grad_q = basis.grads[:, :4] .transpose(0, 2, 1) @ qe
+        grad_q = basis.grads[:, :4].transpose(0, 2, 1) @ qe
         # rotate into the tip frame (x1 along the propagation direction)
         sigma_l = R @ sigma @ R.T
         du_dx1 = np.einsum("ij,qjk,k->qi", R, grad_u, R[0])

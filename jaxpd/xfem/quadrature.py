@@ -11,18 +11,23 @@ from __future__ import annotations
 import numpy as np
 
 
-def triangle_rule(vertices: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+def triangle_rule(vertices: np.ndarray, n: int, singular: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Collapsed Gauss rule on the triangle ``vertices`` (3, 2) (m): points (n², 2) and weights (n²,) (m²).
 
     Exact for polynomials of degree ≤ 2 n − 2; the point density grows towards ``vertices[0]``.
+    ``singular=True`` substitutes s = σ² along the collapsed direction, which makes √r-type
+    integrands about ``vertices[0]`` (branch functions and their products) polynomial.
     """
     g, w = np.polynomial.legendre.leggauss(n)
     s, t = (g + 1) / 2, (g + 1) / 2  # s: from vertex 0 to the opposite edge, t: along that edge
+    ws = w / 2
+    if singular:
+        s, ws = s**2, ws * 2 * s
     v0, v1, v2 = np.asarray(vertices, dtype=float)
     S, T = np.meshgrid(s, t, indexing="ij")
     points = v0 + S[..., None] * ((1 - T[..., None]) * (v1 - v0) + T[..., None] * (v2 - v0))
     area2 = abs((v1 - v0)[0] * (v2 - v0)[1] - (v1 - v0)[1] * (v2 - v0)[0])
-    weights = np.outer(w, w) / 4 * S * area2
+    weights = np.outer(ws, w / 2) * S * area2
     return points.reshape(-1, 2), weights.ravel()
 
 
@@ -70,7 +75,7 @@ def insert_on_boundary(polygon: np.ndarray, point: np.ndarray) -> np.ndarray:
     return np.insert(polygon, best + 1, point, axis=0)
 
 
-def rule_on_triangles(triangles: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+def rule_on_triangles(triangles: np.ndarray, n: int, singular: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Concatenated collapsed Gauss rules on ``triangles`` (t, 3, 2): points (t n², 2), weights (t n²,)."""
-    rules = [triangle_rule(tri, n) for tri in triangles]
+    rules = [triangle_rule(tri, n, singular) for tri in triangles]
     return np.concatenate([r[0] for r in rules]), np.concatenate([r[1] for r in rules])

@@ -21,7 +21,10 @@ def max_eigenvalue(apply_k: Callable, mass, x0, n_iter: int = 2000) -> jnp.ndarr
     The Rayleigh quotient approaches λ_max from below, so the step derived from it is an upper
     estimate; the error falls like 1/n_iter when the top of the spectrum is dense.
     """
-    s = jax.tree.map(lambda m, x: jnp.broadcast_to(jnp.where(m > 0, 1 / jnp.sqrt(jnp.where(m > 0, m, 1)), 0), x.shape), mass, x0)
+    def inv_sqrt(m, x):
+        return jnp.broadcast_to(jnp.where(m > 0, 1 / jnp.sqrt(jnp.where(m > 0, m, 1)), 0), x.shape)
+
+    s = jax.tree.map(inv_sqrt, mass, x0)
 
     def op(x):
         return jax.tree.map(jnp.multiply, s, apply_k(jax.tree.map(jnp.multiply, s, x)))

@@ -16,7 +16,7 @@ from jaxpd.xfem.enrichment import Enrichment
 
 
 class StaticSolution(NamedTuple):
-    """``u`` (2, ny, nx) and ``a`` (capacity, 2) (m); ``reaction`` = K d − loads on the standard dofs (2, ny, nx) (N)."""
+    """``u`` (2, ny, nx) and ``a`` (capacity, 2) (m); ``reaction`` (2, ny, nx) (N) = K d − loads, standard dofs."""
 
     u: np.ndarray
     a: np.ndarray
@@ -37,7 +37,8 @@ def assemble_stiffness(k_e, enrichment: Enrichment) -> sp.csr_matrix:
     n_nodes, cap = ny * nx, enrichment.capacity
     jj, ii = np.nonzero(np.asarray(enrichment.standard_mask))
     corners = np.stack([jj * nx + ii, jj * nx + ii + 1, (jj + 1) * nx + ii + 1, (jj + 1) * nx + ii], axis=1)
-    parts = [_triplets(_dofs(corners, np.zeros((len(jj), 0), int), n_nodes), np.broadcast_to(np.asarray(k_e, float), (len(jj), 8, 8)), np.ones((len(jj), 8), bool))]
+    k_std = np.broadcast_to(np.asarray(k_e, float), (len(jj), 8, 8))
+    parts = [_triplets(_dofs(corners, np.zeros((len(jj), 0), int), n_nodes), k_std, np.ones((len(jj), 8), bool))]
     for block in enrichment.blocks:
         nodes, rows = np.asarray(block.nodes), np.asarray(block.rows)
         valid = np.repeat(np.concatenate([nodes < n_nodes, rows < cap], axis=1), 2, axis=1)
@@ -54,7 +55,14 @@ def _dofs(nodes: np.ndarray, rows: np.ndarray, n_nodes: int) -> np.ndarray:
     return np.concatenate([std, enr], axis=1).reshape(len(nodes), 2 * (nodes.shape[1] + rows.shape[1]))
 
 
-def solve_static(k_e, enrichment: Enrichment, fixed: np.ndarray, values: np.ndarray, loads: np.ndarray) -> StaticSolution:
+def solve_static(
+    k_e,
+    enrichment: Enrichment,
+    fixed: np.ndarray,
+    values: np.ndarray,
+    loads: np.ndarray,
+    fixed_rows: np.ndarray | None = None,
+) -> StaticSolution:
     """Solve K d = F with prescribed standard dofs.
 
     **Arguments**
@@ -62,6 +70,8 @@ def solve_static(k_e, enrichment: Enrichment, fixed: np.ndarray, values: np.ndar
     - ``k_e``: standard element stiffness (8, 8) (N/m); ``enrichment``: the enriched discretisation.
     - ``fixed`` (2, ny, nx) bool and ``values`` (2, ny, nx) (m): Dirichlet conditions.
     - ``loads`` (2, ny, nx) (N): nodal forces on the standard dofs.
+    - ``fixed_rows``: optional (capacity,) bool, enriched-dof rows held at zero (e.g. the rows of
+      nodes on a Dirichlet boundary, so that the boundary displacement is exactly the prescribed one).
 
     Dofs without stiffness (nodes outside the region, padded rows) are held at zero.
     """
@@ -74,6 +84,8 @@ def solve_static(k_e, enrichment: Enrichment, fixed: np.ndarray, values: np.ndar
     F[:n_std] = np.asarray(loads, float).ravel()
     held = np.zeros(K.shape[0], bool)
     held[:n_std] = np.asarray(fixed, bool).ravel()
+    if fixed_rows is not None:
+        held[n_std:] = np.repeat(np.asarray(fixed_rows, bool), 2)
     held |= K.diagonal() == 0
     free = ~held
     rhs = F[free] - K[free][:, held] @ d[held]

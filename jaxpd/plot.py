@@ -1,0 +1,183 @@
+"""Figures of a run: damage map, crack path, crack speed (matplotlib, imported on first use).
+
+Each function takes a :class:`~jaxpd.io.RunData` or the path of a jaxpd HDF5 file, draws into
+``ax`` (or a new figure), saves the figure to ``out`` if given (format from the suffix, PNG by
+default) and returns the :class:`matplotlib.figure.Figure`. Lengths are drawn in mm, times in µs.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from jaxpd.checks import require
+from jaxpd.io import REGIONS, RunData, read
+from jaxpd.observe import CrackHistory, crack_history
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+#: Reference crack speeds (m/s) that :func:`crack_speed` draws.
+REFERENCE_SPEEDS = {
+    "paper (coupled)": 1736.0,
+    "Ha & Bobaru PD": 1681.0,
+    "experiment (Bowden et al. 1967)": 1580.0,
+}
+#: Zones of a coupled model that :func:`damage_map` outlines: label -> region ids (:data:`REGIONS`).
+ZONES = {
+    "Ω1 (PD)": (REGIONS["pd"],),
+    "Ω2 (coupling)": (REGIONS["coupling_pd"], REGIONS["coupling_xfe"]),
+    "Ω3 (XFE)": (REGIONS["xfe"],),
+}
+_MM, _US = 1e3, 1e6
+
+
+def _load(data) -> RunData:
+    data = data if isinstance(data, RunData) else read(data)
+    require(len(data.times) > 0, f"file {data.path} has no dumps to plot")
+    return data
+
+
+def _axes(ax: Axes | None) -> tuple[Figure, Axes]:
+    if ax is not None:
+        return ax.figure, ax
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.4, 3.4), layout="constrained")
+    return fig, fig.add_subplot()
+
+
+def _save(fig: Figure, out) -> Figure:
+    if out is not None:
+        fig.savefig(out, dpi=150)
+    return fig
+
+
+def _colorbar(ax: Axes, mappable, label: str) -> None:
+    """A colour bar as tall as the (equal-aspect) axes box, on its right."""
+    ax.figure.colorbar(mappable, cax=ax.inset_axes((1.03, 0.0, 0.035, 1.0)), label=label)
+
+
+def _histories(data: RunData) -> list[CrackHistory]:
+    return [crack_history(data.times, data.damage, data.lattice, c) for c in data.cracks]
+
+
+def _plate(ax: Axes, data: RunData, crack_color: str) -> None:
+    """Pre-cracks as lines, mm axes with equal aspect."""
+    for k, c in enumerate(data.cracks):
+        ax.plot(np.array([c.start[0], c.end[0]]) * _MM, np.array([c.start[1], c.end[1]]) * _MM, color=crack_color,
+                lw=2, label="pre-crack" if k == 0 else None)
+    ax.set(aspect="equal", xlabel="x (mm)", ylabel="y (mm)")
+
+
+def _zones(ax: Axes, data: RunData) -> None:
+    """Lines between the zones Ω1, Ω2, Ω3 and their labels, if there is more than one."""
+    zone = np.zeros(data.region.shape)
+    for z, ids in enumerate(ZONES.values(), 1):
+        zone[np.isin(data.region, ids)] = z
+    present = np.unique(zone[zone > 0])
+    if len(present) < 2:
+        return
+    x, y = data.lattice.coordinates()
+    ax.contour(x * _MM, y * _MM, zone, levels=(present[1:] + present[:-1]) / 2, colors="w", linewidths=1)
+    for z, label in enumerate(ZONES, 1):
+        inside = zone == z
+        if inside.any():
+            top = y[inside].min() + 0.85 * np.ptp(y[inside])  # label near the top, clear of the crack
+            gap = np.where(inside, np.hypot(x - x[inside].mean(), y - top), np.inf)
+            i = np.unravel_index(np.argmin(gap), gap.shape)
+            ax.text(x[i] * _MM, y[i] * _MM, label, color="w", ha="center", va="center", fontsize=8,
+                    bbox=dict(facecolor="k", alpha=0.5, lw=0))
+
+
+def damage_map(data, dump: int = -1, ax: Axes | None = None, out=None) -> Figure:
+    """Damage φ (0..1) of dump ``dump`` on the plate (mm), pre-cracks and zone outlines.
+
+    The field is a pcolormesh with one cell per node, ``(ny, nx)``.
+    """
+    data = _load(data)
+    fig, ax = _axes(ax)
+    la = data.lattice
+    xe = (la.origin[0] + np.arange(la.nx + 1) * la.dx) * _MM
+    ye = (la.origin[1] + np.arange(la.ny + 1) * la.dx) * _MM
+    mesh = ax.pcolormesh(xe, ye, data.damage[dump], vmin=0, vmax=1, cmap="inferno", shading="flat")
+    _colorbar(ax, mesh, "damage φ")
+    _zones(ax, data)
+    _plate(ax, data, "c")
+    ax.set_title(f"{data.case}, t = {data.times[dump] * _US:.1f} µs")
+    return _save(fig, out)
+
+
+def _draw_path(ax: Axes, data: RunData, histories: list[CrackHistory]) -> None:
+    from matplotlib.patches import Rectangle
+
+    la = data.lattice
+    ax.add_patch(Rectangle((la.origin[0] * _MM, la.origin[1] * _MM), la.length * _MM, la.height * _MM,
+                           fill=False, color="k", lw=1))
+    _plate(ax, data, "k")
+    for k, h in enumerate(histories):
+        tips = np.concatenate(h.tips)
+        times = np.concatenate([np.full(len(p), t) for t, p in zip(h.times, h.tips)])
+        dots = ax.scatter(tips[:, 0] * _MM, tips[:, 1] * _MM, c=times * _US, marker="osd^v<>"[k % 7], s=14,
+                          vmin=data.times[0] * _US, vmax=data.times[-1] * _US, cmap="viridis",
+                          label="tips" if len(histories) == 1 else f"tips, crack {k + 1}")
+        if k == 0:
+            _colorbar(ax, dots, "t (µs)")
+    if histories:
+        ax.legend(fontsize=7, loc="best")
+    pad = 0.02 * max(la.length, la.height) * _MM
+    ax.set(xlim=(la.origin[0] * _MM - pad, (la.origin[0] + la.length) * _MM + pad),
+           ylim=(la.origin[1] * _MM - pad, (la.origin[1] + la.height) * _MM + pad), title=f"{data.case}: crack path")
+
+
+def crack_path(data, ax: Axes | None = None, out=None) -> Figure:
+    """Crack tip positions (mm) of every dump, coloured by time (µs), over the plate outline.
+
+    Tips from :func:`jaxpd.observe.crack_history`, one marker shape per pre-crack.
+    """
+    data = _load(data)
+    fig, ax = _axes(ax)
+    _draw_path(ax, data, _histories(data))
+    return _save(fig, out)
+
+
+def _draw_speed(ax: Axes, data: RunData, histories: list[CrackHistory], rayleigh, references: bool) -> None:
+    for k, h in enumerate(histories):
+        ax.plot(h.times * _US, h.speeds, "o-", ms=3, label="jaxpd" if len(histories) == 1 else f"jaxpd, crack {k + 1}")
+    lines = list(REFERENCE_SPEEDS.items()) if references else []
+    for (label, v), color in zip(lines, ("tab:green", "tab:purple", "tab:gray")):
+        ax.axhline(v, color=color, ls="--", lw=1, label=f"{label}: {v:.0f} m/s")
+    if rayleigh is not None:
+        ax.axhline(rayleigh, color="tab:red", ls=":", lw=1.2, label=f"$c_R$ = {rayleigh:.0f} m/s")
+    ax.set(xlabel="t (µs)", ylabel="crack speed (m/s)", title=f"{data.case}: crack speed")
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=7, loc="best")
+
+
+def crack_speed(data, ax: Axes | None = None, rayleigh: float | None = None, references: bool = True,
+                out=None) -> Figure:
+    """Crack speed (m/s, paper Eq. 40, the fastest branch) against time (µs).
+
+    ``references``: draw the speeds of :data:`REFERENCE_SPEEDS`; ``rayleigh``: the Rayleigh
+    wave speed c_R (m/s) to draw, if given.
+    """
+    data = _load(data)
+    fig, ax = _axes(ax)
+    _draw_speed(ax, data, _histories(data), rayleigh, references)
+    return _save(fig, out)
+
+
+def summary_figure(data, out=None, rayleigh: float | None = None) -> Figure:
+    """Damage map of the last dump, crack path and crack speed side by side (1 × 3 panels)."""
+    from matplotlib.figure import Figure
+
+    data = _load(data)
+    fig = Figure(figsize=(16, 4), layout="constrained")
+    ax_damage, ax_path, ax_speed = fig.subplots(1, 3)
+    histories = _histories(data)
+    damage_map(data, ax=ax_damage)
+    _draw_path(ax_path, data, histories)
+    _draw_speed(ax_speed, data, histories, rayleigh, references=True)
+    return _save(fig, out)

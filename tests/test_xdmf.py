@@ -1,0 +1,76 @@
+"""The XDMF sidecar, read back with meshio's XDMF time-series reader."""
+
+import h5py
+import meshio
+import numpy as np
+import pytest
+
+import jaxpd
+from jaxpd.geometry import Lattice
+from jaxpd.io import REGIONS, DumpWriter
+from jaxpd.xdmf import write_xdmf
+
+
+def _read_back(xdmf):
+    with meshio.xdmf.TimeSeriesReader(xdmf) as reader:
+        points, cells = reader.read_points_cells()
+        steps = [reader.read_data(k) for k in range(reader.num_steps)]
+    return points, cells, steps
+
+
+def _check(xdmf, h5):
+    points, cells, steps = _read_back(xdmf)
+    with h5py.File(h5, "r") as f:
+        d = f["dumps"]
+        assert [t for t, _, _ in steps] == list(d["time"][()])
+        np.testing.assert_array_equal(points, np.stack([f["nodes/x"], f["nodes/y"], np.zeros(len(points))], axis=1))
+        nx, ny = f["lattice"].attrs["nx"], f["lattice"].attrs["ny"]
+        assert [c.type for c in cells] == ["quad"] and cells[0].data.shape == ((nx - 1) * (ny - 1), 4)
+        for k, (_, fields, _) in enumerate(steps):
+            np.testing.assert_array_equal(fields["damage"], d["damage"][k].ravel())
+            np.testing.assert_array_equal(fields["region"], f["nodes/region"][()])
+            if "displacement" in d:
+                ux, uy = d["displacement"][k].reshape(2, -1)
+                np.testing.assert_array_equal(fields["displacement"], np.stack([ux, uy, 0 * ux], axis=1))
+            else:
+                assert "displacement" not in fields
+    return steps
+
+
+def test_run_round_trip(tmp_path):
+    out = tmp_path / "run.h5"
+    jaxpd.run(jaxpd.branching(1, t_end=4e-6), out, save_displacement=True, progress=False)
+    xdmf = write_xdmf(out)
+    assert xdmf == tmp_path / "run.xdmf" and f'"HDF">run.h5:/' in xdmf.read_text()
+    steps = _check(xdmf, out)
+    np.testing.assert_allclose([t for t, _, _ in steps], [0.0, 2e-6, 4e-6], rtol=1e-12)
+    assert np.abs(steps[-1][1]["displacement"]).max() > 0
+    assert jaxpd.read(out).damage.shape == (3, 40, 100)  # the reader ignores /xdmf
+
+
+def test_file_being_appended(tmp_path):
+    """Written after every dump while the writer holds the file open; quads are node-ordered."""
+    lattice = Lattice(nx=5, ny=3, dx=1e-3, thickness=1e-3)
+    region = np.full(lattice.shape, REGIONS["pd"])
+    region[:, 3:] = REGIONS["xfe"]
+    h5, xdmf = tmp_path / "a.h5", tmp_path / "sub" / "a.xdmf"
+    xdmf.parent.mkdir()
+    writer = DumpWriter(h5, lattice, case="synthetic", config={}, region=region)
+    rng = np.random.default_rng(0)
+    for k in range(3):
+        writer.append(k * 1e-6, k, k, rng.random(lattice.shape, np.float32))
+        assert write_xdmf(h5, xdmf) == xdmf
+        assert len(_check(xdmf, h5)) == k + 1
+    writer.finish({})
+    assert "../a.h5:/xdmf/damage/2" in xdmf.read_text()
+    points, cells, _ = _read_back(xdmf)
+    np.testing.assert_array_equal(points[cells[0].data[0], :2] / 1e-3, [[0.5, 0.5], [1.5, 0.5], [1.5, 1.5], [0.5, 1.5]])
+
+
+def test_not_jaxpd(tmp_path):
+    bad = tmp_path / "bad.h5"
+    h5py.File(bad, "w").close()
+    with pytest.raises(ValueError, match="not a jaxpd output file"):
+        write_xdmf(bad)
+    with pytest.raises(ValueError, match="not a writable HDF5 file"):
+        write_xdmf(tmp_path / "missing.h5")
