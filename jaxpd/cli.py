@@ -53,6 +53,14 @@ def _parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="summarise a jaxpd HDF5 file")
     i.add_argument("file", metavar="FILE.h5")
     i.add_argument("--json", action="store_true", help="print the summary as JSON")
+    f = sub.add_parser("plot", help="draw damage map, crack path and crack speed of a jaxpd HDF5 file")
+    f.add_argument("file", metavar="FILE.h5")
+    f.add_argument("--kind", choices=["summary", "damage", "path", "speed"], default="summary")
+    f.add_argument("--dump", type=int, default=-1, help="dump index for --kind damage (default last)")
+    f.add_argument("--out", default=None, help="image file (default FILE.png)")
+    x = sub.add_parser("xdmf", help="write the ParaView XDMF sidecar of a jaxpd HDF5 file")
+    x.add_argument("file", metavar="FILE.h5")
+    x.add_argument("--out", default=None, help="XDMF file (default FILE.xdmf)")
     return p
 
 
@@ -106,10 +114,40 @@ def _info(args) -> int:
     return 0
 
 
+def _plot(args) -> int:
+    from pathlib import Path
+
+    from jaxpd import plot
+    from jaxpd.io import read
+
+    data = read(args.file)
+    out = args.out or str(Path(args.file).with_suffix(".png"))
+    if args.kind == "summary":
+        plot.summary_figure(data, out=out)
+    elif args.kind == "damage":
+        plot.damage_map(data, dump=args.dump, out=out)
+    elif args.kind == "path":
+        plot.crack_path(data, out=out)
+    else:
+        plot.crack_speed(data, out=out)
+    print(out)
+    return 0
+
+
+def _xdmf(args) -> int:
+    from jaxpd.xdmf import write_xdmf
+
+    print(write_xdmf(args.file, args.out))
+    return 0
+
+
+COMMANDS = {"run": _run, "info": _info, "plot": _plot, "xdmf": _xdmf}
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
-        return _run(args) if args.command == "run" else _info(args)
+        return COMMANDS[args.command](args)
     except ValueError as err:
         print(f"jaxpd: error: {err}", file=sys.stderr)
         return EXIT_USAGE

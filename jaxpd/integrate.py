@@ -11,9 +11,10 @@ import jax.numpy as jnp
 
 
 class State(eqx.Module):
-    """The state of a run. Vector fields are ``(2, ny, nx)``.
+    """The state of a run.
 
-    - ``u``, ``v``, ``a``: displacement (m), velocity (m/s), acceleration (m/s²).
+    - ``u``, ``v``, ``a``: displacement (m), velocity (m/s), acceleration (m/s²): ``(2, ny, nx)``
+      for a PD model, a pytree of dof blocks for others (e.g. XFEM: standard and enriched dofs).
     - ``bonds``: bond history (see :mod:`jaxpd.breaking`).
     - ``t``: time (s); ``step``: steps taken.
     - ``failed_step``: first step whose state was not finite, −1 while the run is healthy.
@@ -28,18 +29,27 @@ class State(eqx.Module):
     failed_step: jnp.ndarray
 
 
+def _tree(fn, *trees):
+    return jax.tree.map(fn, *trees)
+
+
 def _acceleration(model, u, history):
     force, history = model.internal_force(u, history)
-    return model.free * (force + model.load) / model.mass, history
+    return _tree(lambda f, load, free, inv: free * (f + load) * inv, force, model.load, model.free,
+                 model.inverse_mass), history
+
+
+def _finite(tree) -> jnp.ndarray:
+    return jnp.all(jnp.stack([jnp.isfinite(jnp.sum(leaf)) for leaf in jax.tree.leaves(tree)]))
 
 
 def initial_state(model, history, u0=None) -> State:
     """State at t = 0: ``u0`` (default 0), prescribed velocities, a0 = M⁻¹(F − K u0)."""
-    u0 = jnp.zeros_like(model.mass) if u0 is None else jnp.asarray(u0, model.dtype)
+    u0 = _tree(jnp.zeros_like, model.mass) if u0 is None else _tree(lambda x: jnp.asarray(x, model.dtype), u0)
     a0, history = _acceleration(model, u0, history)
     return State(
         u=u0,
-        v=(1 - model.free) * model.velocity,
+        v=_tree(lambda free, vel: (1 - free) * vel, model.free, model.velocity),
         a=a0,
         bonds=history,
         t=jnp.zeros((), model.dtype),
@@ -50,11 +60,11 @@ def initial_state(model, history, u0=None) -> State:
 
 def central_difference_step(model, state: State, dt) -> State:
     """One explicit central-difference (Newmark β = 0, γ = ½) step of size ``dt`` (s)."""
-    u = state.u + dt * state.v + (0.5 * dt * dt) * state.a
+    u = _tree(lambda u, v, a: u + dt * v + (0.5 * dt * dt) * a, state.u, state.v, state.a)
     a, history = _acceleration(model, u, state.bonds)
-    v = state.v + (0.5 * dt) * (state.a + a)
+    v = _tree(lambda v, a0, a1: v + (0.5 * dt) * (a0 + a1), state.v, state.a, a)
     step = state.step + 1
-    healthy = jnp.isfinite(jnp.sum(a)) & jnp.isfinite(jnp.sum(u))
+    healthy = _finite(a) & _finite(u)
     failed = jnp.where((state.failed_step < 0) & ~healthy, step, state.failed_step)
     return State(u=u, v=v, a=a, bonds=history, t=state.t + dt, step=step, failed_step=failed)
 

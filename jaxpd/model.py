@@ -40,6 +40,28 @@ class Model(eqx.Module):
     def dtype(self):
         return self.mass.dtype
 
+    @property
+    def inverse_mass(self) -> jnp.ndarray:
+        """1/m per dof (1/kg)."""
+        return 1.0 / self.mass
+
+    @property
+    def n_bonds(self) -> int:
+        """Number of bonds in the family (each counted once)."""
+        return int(np.asarray(self.pd.bonds.family).sum())
+
+    def region(self) -> np.ndarray:
+        """Region id per node ``(ny, nx)`` (:data:`jaxpd.io.REGIONS`): all PD."""
+        return np.zeros(self.lattice.shape, np.int8)
+
+    def grid_displacement(self, u) -> jnp.ndarray:
+        """Nodal displacement ``(2, ny, nx)`` (m) of the dofs ``u``."""
+        return u
+
+    def n_broken(self, history) -> jnp.ndarray:
+        """Broken bonds (pre-crack included)."""
+        return self.pd.n_broken(history)
+
     def internal_force(self, u, history):
         """``(force, history)``: nodal internal force (N) and the updated bond history."""
         return self.pd(u, history)

@@ -30,7 +30,7 @@ class InstabilityError(RuntimeError):
 
 @eqx.filter_jit
 def _observe(model, state: State):
-    return model.damage(state.bonds), model.pd.n_broken(state.bonds)
+    return model.damage(state.bonds), model.n_broken(state.bonds)
 
 
 @dataclasses.dataclass
@@ -90,7 +90,8 @@ def run(sim: Simulation, out=None, *, save_displacement: bool = False, progress:
     lattice = model.lattice
     if progress is None:
         progress = sys.stderr.isatty()
-    writer = (DumpWriter(out, lattice, case=sim.name, config=sim.config, displacement=save_displacement)
+    writer = (DumpWriter(out, lattice, case=sim.name, config=sim.config, region=model.region(),
+                         displacement=save_displacement)
               if out is not None else None)
     times, damages, broken = [], [], []
 
@@ -102,7 +103,7 @@ def run(sim: Simulation, out=None, *, save_displacement: bool = False, progress:
         damages.append(damage)
         broken.append(int(round(float(n_broken))))
         if writer is not None:
-            writer.append(t, int(s.step), broken[-1], damage, np.asarray(s.u) if save_displacement else None)
+            writer.append(t, int(s.step), broken[-1], damage, np.asarray(model.grid_displacement(s.u)) if save_displacement else None)
 
     bar = _progress(sim.n_steps, progress)
     start = time.perf_counter()
@@ -123,7 +124,7 @@ def run(sim: Simulation, out=None, *, save_displacement: bool = False, progress:
         wall = time.perf_counter() - start
         summary, histories = summarize(
             np.asarray(times), np.stack(damages), lattice, sim.cracks, case=sim.name, dtype=sim.dtype,
-            n_steps=sim.n_steps, n_bonds=int(np.asarray(model.pd.bonds.family).sum()), wall_s=wall,
+            n_steps=sim.n_steps, n_bonds=model.n_bonds, wall_s=wall,
             dt_s=sim.dt, status="ok",
         )
         if writer is not None:

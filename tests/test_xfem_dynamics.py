@@ -7,7 +7,11 @@ import pytest
 
 from jaxpd.geometry import Lattice, Segment
 from jaxpd.materials import duran50, longitudinal_speed
+import equinox as eqx
+
 from jaxpd import xfem
+from jaxpd.integrate import advance, initial_state
+from jaxpd.xfem.model import build_xfem_model
 
 DX = 1e-3
 
@@ -63,29 +67,29 @@ def test_lumped_mass_off_centre_cut():
 
 
 def test_longitudinal_pulse_speed():
-    """u_y held at 0 (plane-wave conditions): a right-going Gaussian travels at c_L = sqrt(E/(ρ(1-ν²)))."""
-    mat, lat, _, enr, k = mesh(400, 3)
+    """u_y held at 0 (plane-wave conditions): a right-going Gaussian travels at c_L = sqrt(E/(ρ(1-ν²))).
+
+    Runs through the shared central-difference scan (:func:`jaxpd.advance`) with an XFEMModel.
+    """
+    mat = duran50()
+    lat = Lattice(nx=400, ny=3, dx=DX, thickness=float(mat.thickness))
+    hold_y = np.zeros((2,) + lat.shape, bool)
+    hold_y[1] = True
+    model, history = build_xfem_model(lat, mat, velocity_bc=(hold_y, np.zeros(hold_y.shape)), dtype=jnp.float64)
     x, _ = lat.coordinates()
     c = float(longitudinal_speed(mat))
-    m_u, _ = xfem.lumped_mass(mat, DX, enr)
-    inv = xfem.inverse_mass(m_u)[None] * jnp.array([1.0, 0.0])[:, None, None]
     dt = 0.5 * DX / c
     width, x0 = 10 * DX, 100 * DX
     g = 1e-6 * np.exp(-(((x - x0) / width) ** 2))
-    u0 = jnp.asarray(np.stack([g, 0 * g]))
-    v0 = jnp.asarray(np.stack([2 * c * (x - x0) / width**2 * g, 0 * g]))  # u(x - c t)
-    force = lambda u: xfem.standard_force(u, k, enr.standard_mask)
-    stations = jnp.array([150, 300])
-
-    @jax.jit
-    def run(state):
-        def body(st, _):
-            st = xfem.explicit_step(st, dt, force, inv)
-            return st, st[0][0, 1, stations]
-
-        return jax.lax.scan(body, state, None, length=900)[1]
-
-    record = np.asarray(run((u0, v0, -force(u0) * inv)))
+    u0 = (jnp.asarray(np.stack([g, 0 * g])), jnp.zeros((model.enrichment.capacity, 2)))
+    state = initial_state(model, history, u0)
+    state = eqx.tree_at(lambda s: s.v, state, (jnp.asarray(np.stack([2 * c * (x - x0) / width**2 * g, 0 * g])),
+                                                state.v[1]))  # u(x - c t)
+    record = []
+    for _ in range(900):
+        state = advance(model, state, dt, 1)
+        record.append(np.asarray(state.u[0][0, 1, [150, 300]]))
+    record = np.asarray(record)
 
     def peak_time(sig):
         n = int(np.argmax(sig))

@@ -6,7 +6,6 @@ from jaxpd.xfem.cut import EnrichmentLayout as EnrichmentLayout
 from jaxpd.xfem.cut import HEAVISIDE as HEAVISIDE
 from jaxpd.xfem.cut import classify as classify
 from jaxpd.xfem.cut import signed_distance as signed_distance
-from jaxpd.xfem.dynamics import explicit_step as explicit_step
 from jaxpd.xfem.element import constitutive_matrix as constitutive_matrix
 from jaxpd.xfem.element import q4_stiffness as q4_stiffness
 from jaxpd.xfem.element import standard_force as standard_force
@@ -25,3 +24,5 @@ from jaxpd.xfem.stability import max_eigenvalue as max_eigenvalue
 from jaxpd.xfem.static import StaticSolution as StaticSolution
 from jaxpd.xfem.static import assemble_stiffness as assemble_stiffness
 from jaxpd.xfem.static import solve_static as solve_static
+from jaxpd.xfem.model import XFEMModel as XFEMModel
+from jaxpd.xfem.model import build_xfem_model as build_xfem_model
