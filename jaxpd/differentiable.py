@@ -53,23 +53,60 @@ def soft_tip_x(damage: jnp.ndarray, lattice: Lattice, crack: Segment, *, thresho
     return tip + lattice.dx * jnp.sum(jnp.where(ahead, column, 0.0))
 
 
+def checkpoint_levels(n: int) -> tuple[int, ...]:
+    """Scan lengths of the nested checkpointed scans over ``n`` steps: ``n``'s prime factors with
+    pairs of 2s merged into 4s (same Σ, one level fewer), ascending; their product is ``n``.
+
+    Reverse mode then stores Σ levels states instead of ``n`` and recomputes the forward
+    pass once per level. ``(n,)`` for a prime ``n``; ``()`` for ``n = 1``.
+    """
+    factors, k, rest = [], 2, n
+    while k * k <= rest:
+        while rest % k == 0:
+            factors.append(k)
+            rest //= k
+        k += 1
+    if rest > 1:
+        factors.append(rest)
+    twos = factors.count(2)
+    return tuple(sorted([4] * (twos // 2) + [2] * (twos % 2) + [f for f in factors if f != 2]))
+
+
+def _nested_scan(body: Callable, carry, levels: tuple[int, ...], checkpoint: bool):
+    """Apply ``body: carry -> (carry, y)`` ``prod(levels)`` times; ``ys`` stacked to ``(prod(levels), ...)``.
+
+    With ``checkpoint`` every level's body is rematerialised (``jax.checkpoint``), so reverse
+    mode keeps only each level's input carries.
+    """
+    leaf = jax.checkpoint(body) if checkpoint else body
+    if len(levels) <= 1:
+        return jax.lax.scan(lambda c, _: leaf(c), carry, None, length=levels[0] if levels else 1)
+    inner = lambda c: _nested_scan(body, c, levels[1:], checkpoint)  # noqa: E731
+    inner = jax.checkpoint(inner) if checkpoint else inner
+    carry, ys = jax.lax.scan(lambda c, _: inner(c), carry, None, length=levels[0])
+    return carry, jax.tree_util.tree_map(lambda y: y.reshape((-1,) + y.shape[2:]), ys)
+
+
 def observe_run(model, state: State, dt, n_dumps: int, steps_per_dump: int, observable: Callable,
                 *, checkpoint: bool = True) -> jnp.ndarray:
     """Run ``n_dumps * steps_per_dump`` steps and return ``observable(model, state)`` at t = 0 and
     after every dump, stacked to ``(n_dumps + 1, ...)``.
 
     Differentiable in everything ``model`` holds. Forward mode (``jax.jvp``) needs memory
-    independent of the number of steps; for reverse mode ``checkpoint`` recomputes each dump's
-    steps instead of storing them (memory ∝ n_dumps + steps_per_dump states).
+    independent of the number of steps. For reverse mode ``checkpoint`` nests the scans over
+    dumps and over the steps of a dump along :func:`checkpoint_levels` and rematerialises every
+    level: memory ∝ Σ levels states (22 for 20 dumps × 80 steps instead of 1600 steps' residuals)
+    at the cost of one extra forward pass per level.
     """
 
-    def chunk(s, _):
-        s = jax.lax.scan(lambda c, _: (central_difference_step(model, c, dt), None), s, None,
-                         length=steps_per_dump)[0]
+    def step(s):
+        return central_difference_step(model, s, dt), None
+
+    def chunk(s):
+        s = _nested_scan(step, s, checkpoint_levels(steps_per_dump), checkpoint)[0]
         return s, observable(model, s)
 
-    body = jax.checkpoint(chunk) if checkpoint else chunk
-    _, values = jax.lax.scan(body, state, None, length=n_dumps)
+    _, values = _nested_scan(chunk, state, checkpoint_levels(n_dumps), checkpoint)
     first = observable(model, state)
     return jnp.concatenate([first[None], values])
 

@@ -3,7 +3,8 @@ completed dump, and a reader.
 
 Layout::
 
-    /                    attrs: format="jaxpd", version, case, config (JSON), summary (JSON, at the end)
+    /                    attrs: format="jaxpd", version, case, config (JSON), summary (JSON, at the end:
+                         per tracked crack the tips of every dump, speeds per Eq. 40, branch point)
     /lattice             attrs: nx, ny, dx, thickness, origin
     /nodes/x, /nodes/y   (n_nodes,) node coordinates (m), row-major (x fastest)
     /nodes/region        (n_nodes,) int8 region id (see REGIONS)

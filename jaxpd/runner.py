@@ -64,6 +64,7 @@ def summarize(times, damage, lattice, cracks, **extra) -> tuple[dict, list[Crack
             tip_y_m=[float(v) for v in h.tips[-1][:, 1]],
             max_speed_m_s=h.max_speed,
             speeds_m_s=[None if not np.isfinite(v) else float(v) for v in h.speeds],
+            tips_m=[tips.tolist() for tips in h.tips],
         ))
     if per_crack:
         summary.update({k: per_crack[0][k] for k in ("branch_x_m", "tip_x_m", "max_speed_m_s")})

@@ -1,6 +1,5 @@
 """Cracked XFE bodies: separated strip, edge-cracked plate K_I, enrichment table capacity."""
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -12,10 +11,7 @@ from jaxpd import xfem
 E, NU, H = 1.0e9, 0.3, 1e-3
 
 
-@pytest.fixture(autouse=True)
-def x64():
-    with jax.enable_x64(True):
-        yield
+pytestmark = pytest.mark.usefixtures("x64")
 
 
 def material():

@@ -16,10 +16,7 @@ from jaxpd.xfem.model import build_xfem_model
 DX = 1e-3
 
 
-@pytest.fixture(autouse=True)
-def x64():
-    with jax.enable_x64(True):
-        yield
+pytestmark = pytest.mark.usefixtures("x64")
 
 
 def mesh(nx, ny, cracks=()):

@@ -12,10 +12,7 @@ from jaxpd import xfem
 E, NU, H = 2.0e9, 0.3, 1e-3
 
 
-@pytest.fixture(autouse=True)
-def x64():
-    with jax.enable_x64(True):
-        yield
+pytestmark = pytest.mark.usefixtures("x64")
 
 
 def material():

@@ -1,6 +1,5 @@
 """Patch tests on meshes with cut (and tip) elements, float64."""
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -13,10 +12,7 @@ E, NU, H, DX = 70e9, 0.25, 1e-3, 1e-3
 N = 14
 
 
-@pytest.fixture(autouse=True)
-def x64():
-    with jax.enable_x64(True):
-        yield
+pytestmark = pytest.mark.usefixtures("x64")
 
 
 def setup(segment, tip):
