@@ -149,6 +149,7 @@ def build_family(
     cracks: tuple[Segment, ...] = (),
     no_fail: np.ndarray | None = None,
     exists: np.ndarray | None = None,
+    pd_nodes: np.ndarray | None = None,
     periodic_y: bool = False,
     dtype=jnp.float32,
 ) -> tuple[BondFamily, np.ndarray]:
@@ -163,6 +164,8 @@ def build_family(
     - ``no_fail``: ``(ny, nx)`` bool, nodes whose bonds never break.
     - ``exists``: ``(ny, nx)`` bool, nodes that take part in bonds (default: all). Bonds need
       both ends to exist.
+    - ``pd_nodes``: ``(ny, nx)`` bool, PD nodes (default: all). A bond needs at least one PD end;
+      the others (XFE nodes of a coupled model) only lend their displacement.
     - ``periodic_y``: wrap the lattice around in y (for verification strips).
 
     **Returns** ``(family, alive0)`` with ``alive0`` the ``(n_off, ny+2P, nx+2P)`` bool intact
@@ -185,7 +188,8 @@ def build_family(
             return np.pad(a, ((0, 0), (2 * p, 2 * p)))
         return np.pad(a, 2 * p)
 
-    ext, ext_nf = extend(node_exists), extend(node_no_fail)
+    node_pd = np.ones(lattice.shape, bool) if pd_nodes is None else np.asarray(pd_nodes, bool)
+    ext, ext_nf, ext_pd = extend(node_exists), extend(node_no_fail), extend(node_pd)
     owner = np.pad(node_exists, p)  # bonds are owned by lattice nodes only, never by halo nodes
     xs = lattice.origin[0] + (np.arange(nx + 2 * p) - p + 0.5) * lattice.dx
     ys = lattice.origin[1] + (np.arange(ny + 2 * p) - p + 0.5) * lattice.dx
@@ -197,7 +201,7 @@ def build_family(
 
     family, breakable, alive = [], [], []
     for di, dj in offsets:
-        fam = owner & window(ext, di, dj)
+        fam = owner & window(ext, di, dj) & (window(ext_pd, 0, 0) | window(ext_pd, di, dj))
         brk = fam & ~window(ext_nf, 0, 0) & ~window(ext_nf, di, dj)
         cut = np.zeros_like(fam)
         partner = pts + np.array([di, dj]) * lattice.dx

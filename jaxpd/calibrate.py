@@ -18,7 +18,7 @@ import optax
 
 from jaxpd.breaking import BreakingRule, StraightThroughBreaking
 from jaxpd.checks import require, require_choice, require_positive
-from jaxpd.differentiable import dump_speeds, observe_run, soft_tip_x, window_slope, with_parameters
+from jaxpd.differentiable import observe_run, soft_tip_x, tip_observable, window_slope, with_parameters
 from jaxpd.integrate import initial_state
 from jaxpd.materials import critical_stretch
 from jaxpd.runner import run
@@ -69,6 +69,32 @@ def dump_times(sim: Simulation) -> np.ndarray:
     return np.arange(n_dumps + 1) * sim.dump_every * sim.dt
 
 
+def synthetic_target(sim: Simulation, s_c=None) -> SpeedHistory:
+    """Crack-speed history of a hard-breaking run of ``sim`` at critical stretch ``s_c``
+    (default: ``sim``'s own), measured with :func:`~jaxpd.differentiable.soft_tip_x`.
+
+    ``speeds[0]`` is NaN, ``speeds[l]`` (m/s) the tip advance over dump interval l divided by
+    its length: the target of a recovery test of :func:`calibrate`.
+    """
+    model = sim.model if s_c is None else with_parameters(sim.model, s_c=s_c)
+    result = run(dataclasses.replace(sim, model=model), progress=False)
+    tip = jax.jit(lambda d: soft_tip_x(d, sim.model.lattice, sim.cracks[0]))
+    tips = np.array([float(tip(d)) for d in result.damage])
+    times = dump_times(sim)
+    require(len(times) == len(result.times), "synthetic_target needs t_end to be a whole number of dump intervals")
+    return SpeedHistory(times=times, speeds=np.concatenate([[np.nan], np.diff(tips) / np.diff(times)]))
+
+
+def mean_speed(times, speeds, t_start: float, t_end: float) -> float:
+    """Mean crack speed (m/s) over ``[t_start, t_end]`` (s) from a per-dump history such as
+    :attr:`~jaxpd.observe.CrackHistory.speeds`: the time-weighted mean of the intervals inside."""
+    times, speeds = np.asarray(times, float), np.asarray(speeds, float)
+    inside = (times[:-1] >= t_start - 1e-15) & (times[1:] <= t_end + 1e-15)
+    require(inside.any(), f"the window [{t_start}, {t_end}] s must contain a whole dump interval")
+    widths = np.diff(times)[inside]
+    return float(np.sum(speeds[1:][inside] * widths) / np.sum(widths))
+
+
 def with_rule(sim: Simulation, rule: BreakingRule):
     """``(model, history0)``: ``sim``'s model with breaking ``rule`` and its initial bond history."""
     intact = np.asarray(sim.model.pd.weights(sim.state.bonds)) > 0.5
@@ -88,13 +114,37 @@ def tip_history(sim: Simulation, s_c, rule: BreakingRule) -> jnp.ndarray:
 
 def _tips(sim, model, history0, s_c):
     model = with_parameters(model, s_c=s_c)
-    crack, lattice = sim.cracks[0], sim.model.lattice
-
-    def observable(m, s):
-        return soft_tip_x(m.damage(s.bonds), lattice, crack)
-
     return observe_run(model, initial_state(model, history0), sim.dt, sim.n_steps // sim.dump_every,
-                       sim.dump_every, observable)
+                       sim.dump_every, tip_observable(sim.model.lattice, sim.cracks[0]))
+
+
+def speed_function(sim: Simulation, rule: BreakingRule, t_start: float, t_end: float, *, checkpoint: bool = True):
+    """``(f, model, history0)``: ``f(model, history0, theta)`` is the soft mean crack speed (m/s),
+    :func:`~jaxpd.differentiable.window_slope` over ``[t_start, t_end]`` (s) of the smooth tip
+    at every dump, of ``sim`` run with ``rule``; ``theta`` ``(3,)`` = (s_c, E in Pa, load scale).
+
+    ``model`` and ``history0`` (``sim``'s, with ``rule``) are arguments rather than constants, so
+    jitted versions of ``f`` count them in their memory and compile fast. ``checkpoint`` as in
+    :func:`~jaxpd.differentiable.observe_run`. The nominal ``theta`` is :func:`nominal_theta`.
+    """
+    require(sim.n_steps % sim.dump_every == 0, "needs t_end to be a whole number of dump intervals")
+    times = dump_times(sim)
+    model, history0 = with_rule(sim, rule)
+    observable = tip_observable(sim.model.lattice, sim.cracks[0])
+
+    def f(model, history0, theta):
+        m = with_parameters(model, s_c=theta[0], E=theta[1], load_scale=theta[2])
+        tips = observe_run(m, initial_state(m, history0), sim.dt, sim.n_steps // sim.dump_every,
+                           sim.dump_every, observable, checkpoint=checkpoint)
+        return window_slope(times, tips, t_start, t_end)
+
+    return f, model, history0
+
+
+def nominal_theta(sim: Simulation) -> jnp.ndarray:
+    """``(3,)`` (s_c, E in Pa, load scale 1) of ``sim``'s model, in its dtype."""
+    m = sim.model
+    return jnp.asarray([float(m.pd.s_c), float(m.material.E), 1.0], m.dtype)
 
 
 def _loss_fn(sim: Simulation, target, rule: BreakingRule):
@@ -122,12 +172,17 @@ def _loss_fn(sim: Simulation, target, rule: BreakingRule):
 
 def calibrate(sim: Simulation, target, *, parameter: str = "s_c", start: float, steps: int = 40,
               learning_rate: float = 0.05, rule: BreakingRule = StraightThroughBreaking(tau=0.05),
-              tolerance: float = 1e-8) -> Calibration:
+              tolerance: float = 1e-4) -> Calibration:
     """Fit ``parameter`` (``"s_c"`` or ``"G_c"`` in J/m²) of ``sim`` to ``target``.
 
     ``target`` is a :class:`SpeedHistory` or a :class:`MeanSpeed`; ``start`` the initial value;
-    optax Adam on log(value) for at most ``steps`` steps (stops early once the loss is below
-    ``tolerance``). Returns a :class:`Calibration` with a hard-breaking verification run.
+    optax Adam on log(value) for at most ``steps`` steps; it stops at the first step whose loss
+    is below ``tolerance``. Both losses are squared relative errors, so the default 1e-4 is an
+    rms tip-advance error of 1 % of the target's total advance (:class:`SpeedHistory`; 0.5 mm
+    for the 50 mm crack of the soda-lime plate, half the Δx = 1 mm to which the hard tip of
+    case 1 is quantised) or a 1 % mean-speed error (:class:`MeanSpeed`): further steps would not change the verified
+    hard crack.
+    Returns a :class:`Calibration` with a hard-breaking verification run.
     """
     require_choice("parameter", parameter, PARAMETERS)
     require_positive("start", start)

@@ -36,20 +36,48 @@ def with_parameters(model, *, s_c=None, E=None, load_scale=None):
     return model
 
 
+def damage(model, history: jnp.ndarray) -> jnp.ndarray:
+    """Damage φ per node ``(ny, nx)``, equal to ``model.damage(history)``.
+
+    The per-offset weights are taken with ``jnp.split`` rather than indexing, whose transpose
+    would build one full ``(n_off, ny+2P, nx+2P)`` cotangent per offset: this keeps the
+    reverse-mode memory of the observable at a few bond arrays.
+    """
+    pd, b = model.pd, model.pd.bonds
+    weights = pd.rule.weight(history, pd.s_c, b.stiffness.dtype) * b.family
+    intact = 0.0
+    for w, (di, dj) in zip(jnp.split(weights, b.n_offsets), b.offsets):
+        intact = intact + b.interior(w[0]) + b.reaction(w[0], di, dj)
+    n_family = b.n_family()
+    return jnp.where(n_family > 0, 1.0 - intact / jnp.maximum(n_family, 1), 0.0)
+
+
+def tip_observable(lattice: Lattice, crack: Segment) -> Callable:
+    """``observable(model, state)`` for :func:`observe_run`: :func:`soft_tip_x` (m) of the state's damage."""
+
+    def observable(model, state: State) -> jnp.ndarray:
+        return soft_tip_x(damage(model, state.bonds), lattice, crack)
+
+    return observable
+
+
 def soft_tip_x(damage: jnp.ndarray, lattice: Lattice, crack: Segment, *, threshold: float = TIP_THRESHOLD,
                width: float = 0.05) -> jnp.ndarray:
     """Smooth crack-tip x position (m) of a crack grown along +x from ``crack``'s end.
 
-    Each node ahead of the tip is cracked with weight σ((φ − threshold)/width); a column is
-    cracked with probability 1 − Π_rows(1 − weight); the tip is the pre-crack end plus Δx times
-    the number of cracked columns. Exact (to the column) for a crack that has no gaps, smooth
-    in φ. ``damage``: ``(ny, nx)``.
+    Each node ahead of the tip is cracked with weight w = (σ(z) − σ(z₀))/(1 − σ(z₀)),
+    z = (φ − threshold)/width, z₀ its value at φ = 0 (so undamaged nodes weigh exactly 0);
+    a column is cracked with probability 1 − Π_rows(1 − w); the tip is the pre-crack end plus
+    Δx times the number of cracked columns. On a clean field (φ ∈ {0, 1}) of a crack without
+    gaps this is the column count to 1e-5 Δx; it is smooth in φ. ``damage``: ``(ny, nx)``.
     """
     x, _ = lattice.coordinates()
     tip = float(crack.end[0])
     ahead = jnp.asarray(x[0] > tip)
-    cracked = jax.nn.sigmoid((damage - threshold) / width)
-    column = 1.0 - jnp.prod(1.0 - cracked, axis=0)
+    z = (damage - threshold) / width
+    # 1 − w = σ(−z)/σ(−z₀), so Π(1 − w) = exp(−Σ (softplus(z) − softplus(z₀))): stable, cheap gradient
+    excess = jax.nn.softplus(z) - jax.nn.softplus(jnp.asarray(-threshold / width, damage.dtype))
+    column = 1.0 - jnp.exp(-jnp.sum(excess, axis=0))
     return tip + lattice.dx * jnp.sum(jnp.where(ahead, column, 0.0))
 
 

@@ -149,6 +149,17 @@ class Segment:
             )
         require(self.start != self.end, "crack start and end must differ")
 
+    def clip_x(self, x_min: float) -> "Segment | None":
+        """The part of the segment with x >= ``x_min`` (m), or None if there is none."""
+        (x0, y0), (x1, y1) = self.start, self.end
+        if max(x0, x1) <= x_min:
+            return None
+        if min(x0, x1) >= x_min:
+            return self
+        t = (x_min - x0) / (x1 - x0)
+        cut = (x_min, y0 + t * (y1 - y0))
+        return Segment(cut, self.end) if x1 > x0 else Segment(self.start, cut)
+
     def crosses(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Whether the bonds ``p -> q`` cross this segment (ends of the segment included).
 

@@ -66,6 +66,10 @@ class Model(eqx.Module):
         """``(force, history)``: nodal internal force (N) and the updated bond history."""
         return self.pd(u, history)
 
+    def stiffness(self, u, history):
+        """K u (N): the linear stiffness action with the bond state of ``history`` held fixed."""
+        return -self.pd.frozen(u, history)
+
     def damage(self, history) -> jnp.ndarray:
         """Damage φ per node, ``(ny, nx)``."""
         return self.pd.damage(history)

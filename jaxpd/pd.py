@@ -36,18 +36,26 @@ class PDForce(eqx.Module):
         Bonds are broken first (with the stretch at ``u``), then the force is summed over the
         surviving ones. Returns ``(force, new_history)``.
         """
+        return self._forces(u, history, update=True)
+
+    def frozen(self, u: jnp.ndarray, history: jnp.ndarray) -> jnp.ndarray:
+        """Bond forces ``(2, ny, nx)`` (N) with the bond weights of ``history`` held fixed: −K u,
+        linear in ``u`` (for Krylov solves and stiffness probes)."""
+        return self._forces(u, history, update=False)[0]
+
+    def _forces(self, u, history, update: bool):
         b = self.bonds
         up = b.pad(u)
         force = jnp.zeros_like(u)
         new_history = []
         for n, (di, dj) in enumerate(b.offsets):
             s = b.stretch(up, n)
-            h = self.rule.update(history[n], s, self.s_c, b.breakable[n])
+            h = self.rule.update(history[n], s, self.s_c, b.breakable[n]) if update else history[n]
             w = self.rule.weight(h, self.s_c, u.dtype)
             new_history.append(h)
             f = (b.stiffness[n] * s * w)[None] * b.unit[n][:, None, None]
             force = force + b.interior(f) - b.reaction(f, di, dj)
-        return force * self.rows, jnp.stack(new_history)
+        return force * self.rows, (jnp.stack(new_history) if update else history)
 
     def energy(self, u: jnp.ndarray, history: jnp.ndarray) -> jnp.ndarray:
         """Elastic energy ½ Σ_bonds c0 V_k V_j β s² |ξ| (J) of the intact bonds (no breaking)."""

@@ -61,6 +61,10 @@ class XFEMModel(eqx.Module):
         f_u, f_a = internal_force(dofs[0], dofs[1], self.element_stiffness, self.enrichment)
         return (-f_u, -f_a), history
 
+    def stiffness(self, dofs, history):
+        """K d (N) on both dof blocks."""
+        return internal_force(dofs[0], dofs[1], self.element_stiffness, self.enrichment)
+
     def damage(self, history) -> jnp.ndarray:
         return jnp.zeros(self.lattice.shape, self.dtype)
 

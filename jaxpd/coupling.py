@@ -1,0 +1,231 @@
+"""The XFEM/PD coupled model of the paper's §4, on one lattice, without overlap.
+
+Columns of the lattice, left to right (REFERENCE.md §0, §6):
+
+* Ω3 and the coupling XFE column: XFE nodes, columns ``[0, n_xfe)``;
+* Ω2's PD columns and Ω1: PD nodes, columns ``[n_xfe, nx)``.
+
+PD nodes bond to every node in their horizon, XFE nodes included; only the PD node's row receives
+the bond force (Eq. 31). XFE nodes receive forces from the Q4 elements of columns ``[0, n_xfe)``;
+the last of them (the coupling elements) have PD corners, whose standard rows are zeroed for
+stiffness and mass while their enriched rows are kept (Eqs. 32–37). The pre-crack is Heaviside
+enrichment in the XFE region and removed bonds (PD–PD and PD–XFE) in PD; every crack tip must lie
+in PD.
+
+For speed the PD force is evaluated only on the column window ``[n_xfe − m, nx)`` (PD nodes and the
+XFE nodes they bond to) and the XFE force on ``[0, n_xfe]``. The grid dofs are stored split at the
+window's first column, ``(left, right)``, so that the PD force feeds its block directly (slicing
+one full-grid array and padding the PD force back measured 3× slower on the CPU).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxpd.bonds import build_family
+from jaxpd.breaking import BreakingRule, HardBreaking
+from jaxpd.checks import require
+from jaxpd.geometry import Lattice, Segment
+from jaxpd.io import REGIONS
+from jaxpd.materials import Material, critical_stretch, micromodulus
+from jaxpd.pd import PDForce
+from jaxpd.xfem.cut import classify
+from jaxpd.xfem.element import q4_stiffness
+from jaxpd.xfem.enrichment import Enrichment, build_enrichment
+from jaxpd.xfem.enrichment import internal_force as xfe_force
+from jaxpd.xfem.mass import inverse_mass, lumped_mass
+from jaxpd.xfem.stability import critical_time_step
+
+
+class CoupledModel(eqx.Module):
+    """XFEM far field + PD near field.
+
+    Dofs: ``(left (2, ny, pd_start), right (2, ny, nx − pd_start), a (capacity, 2))`` (m): the grid
+    displacement split at column ``pd_start``, and the enriched dofs.
+
+    **Fields**
+
+    - ``lattice`` (static), ``material``.
+    - ``n_xfe``: static, number of XFE node columns; ``pd_start``: static, first column of the PD
+      window; ``pd``: the :class:`~jaxpd.pd.PDForce` of the window (``rows`` = PD nodes).
+    - ``element_stiffness`` ``(8, 8)`` (N/m), ``enrichment`` (XFE window ``[0, n_xfe]``),
+      ``xfe_rows`` ``(ny, n_xfe + 1)`` 1 on XFE nodes (standard rows kept), 0 on the PD column.
+    - ``mass`` (kg), ``load`` (N), ``free``, ``velocity`` (m/s): triples like the dofs.
+    - ``critical_dt``: static, stable step (s): min of the PD Silling–Askari step and 0.95 × the
+      power-iteration estimate of 2/sqrt(λ_max(M⁻¹K)) of the coupled operator.
+    """
+
+    lattice: Lattice = eqx.field(static=True)
+    material: Material
+    n_xfe: int = eqx.field(static=True)
+    pd_start: int = eqx.field(static=True)
+    pd: PDForce
+    element_stiffness: jnp.ndarray
+    enrichment: Enrichment
+    xfe_rows: jnp.ndarray
+    mass: tuple
+    load: tuple
+    free: tuple
+    velocity: tuple
+    critical_dt: float = eqx.field(static=True)
+
+    @property
+    def dtype(self):
+        return self.element_stiffness.dtype
+
+    @property
+    def inverse_mass(self) -> tuple:
+        return jax.tree.map(inverse_mass, self.mass)
+
+    @property
+    def n_bonds(self) -> int:
+        return int(np.asarray(self.pd.bonds.family).sum())
+
+    @property
+    def n_pd_nodes(self) -> int:
+        return (self.lattice.nx - self.n_xfe) * self.lattice.ny
+
+    @property
+    def n_xfe_nodes(self) -> int:
+        return self.n_xfe * self.lattice.ny
+
+    @property
+    def n_cut_elements(self) -> int:
+        return int(np.sum(np.asarray(self.enrichment.heaviside.nodes)[:, 0] < self.lattice.n_nodes))
+
+    def _combine(self, k_pd, dofs):
+        """K d on the three dof blocks from the PD window's K u (``k_pd``) and the XFE elements."""
+        left, right, a = dofs
+        shared = self.n_xfe + 1 - self.pd_start
+        k_x, k_a = xfe_force(jnp.concatenate([left, right[:, :, :shared]], axis=-1), a, self.element_stiffness,
+                             self.enrichment, self.xfe_rows)
+        k_right = k_pd + jnp.pad(k_x[:, :, self.pd_start :], ((0, 0), (0, 0), (0, right.shape[-1] - shared)))
+        return k_x[:, :, : self.pd_start], k_right, k_a
+
+    def internal_force(self, dofs, history):
+        """``(forces, history)``: restoring forces −K d (N) on the three dof blocks, bonds broken first."""
+        f_pd, history = self.pd(dofs[1], history)
+        return jax.tree.map(jnp.negative, self._combine(-f_pd, dofs)), history
+
+    def stiffness(self, dofs, history):
+        """K d (N) with the bond state of ``history`` held fixed."""
+        return self._combine(-self.pd.frozen(dofs[1], history), dofs)
+
+    def damage(self, history) -> jnp.ndarray:
+        """Damage φ ``(ny, nx)`` of the PD nodes (0 on XFE nodes)."""
+        d = self.pd.damage(history) * self.pd.rows
+        return jnp.pad(d, ((0, 0), (self.pd_start, 0)))
+
+    def n_broken(self, history) -> jnp.ndarray:
+        return self.pd.n_broken(history)
+
+    def region(self) -> np.ndarray:
+        """Region id per node ``(ny, nx)`` (:data:`jaxpd.io.REGIONS`)."""
+        m = self.n_xfe - self.pd_start
+        region = np.full(self.lattice.shape, REGIONS["pd"], np.int8)
+        region[:, : self.n_xfe - 1] = REGIONS["xfe"]
+        region[:, self.n_xfe - 1] = REGIONS["coupling_xfe"]
+        region[:, self.n_xfe : self.n_xfe + m] = REGIONS["coupling_pd"]
+        return region
+
+    def grid_displacement(self, dofs) -> jnp.ndarray:
+        """Nodal displacement ``(2, ny, nx)`` (m)."""
+        return jnp.concatenate([dofs[0], dofs[1]], axis=-1)
+
+    def split(self, grid: jnp.ndarray) -> tuple:
+        """A ``(2, ny, nx)`` grid field as the ``(left, right)`` dof blocks."""
+        return grid[:, :, : self.pd_start], grid[:, :, self.pd_start :]
+
+    def stable_dt(self) -> float:
+        return self.critical_dt
+
+
+def _window(lattice: Lattice, start: int, stop: int) -> Lattice:
+    x0, y0 = lattice.origin
+    return Lattice(nx=stop - start, ny=lattice.ny, dx=lattice.dx, thickness=lattice.thickness,
+                   origin=(x0 + start * lattice.dx, y0))
+
+
+def build_coupled_model(
+    lattice: Lattice,
+    material: Material,
+    horizon: float,
+    interface_x: float,
+    *,
+    cracks: tuple[Segment, ...] = (),
+    no_fail: np.ndarray | None = None,
+    load: np.ndarray | None = None,
+    velocity_bc: tuple[np.ndarray, np.ndarray] | None = None,
+    partial_volume: str = "full",
+    rule: BreakingRule = HardBreaking(),
+    dtype=jnp.float32,
+    power_iterations: int = 200,
+) -> tuple[CoupledModel, jnp.ndarray]:
+    """Build a :class:`CoupledModel` and its initial bond history.
+
+    **Arguments** as :func:`jaxpd.model.build_model`, plus ``interface_x`` (m): nodes left of it
+    are XFE nodes, nodes right of it PD nodes. ``load`` and ``velocity_bc`` act on the grid dofs.
+    """
+    dtype = jnp.dtype(dtype)
+    require(jnp.zeros((), dtype).dtype == dtype,
+            "dtype float64 needs 64-bit JAX: call jax.config.update('jax_enable_x64', True) first")
+    x, _ = lattice.coordinates()
+    n_xfe = int(np.sum(x[0] < interface_x))
+    m = int(math.ceil(horizon / lattice.dx - 1e-9))
+    require(2 <= n_xfe and n_xfe + m < lattice.nx,
+            f"interface_x must leave at least 2 XFE columns and {m} PD columns, got {interface_x} m")
+    ny, nx = lattice.shape
+    pd_start = n_xfe - m
+    # PD: the window of PD nodes and the XFE nodes they bond to
+    pd_lattice = _window(lattice, pd_start, nx)
+    pd_nodes = np.zeros(pd_lattice.shape, bool)
+    pd_nodes[:, m:] = True
+    x_window = pd_lattice.origin[0]
+    pd_cracks = tuple(c for c in (crack.clip_x(x_window) for crack in cracks) if c is not None)
+    c0 = micromodulus(material, horizon)
+    family, intact = build_family(
+        pd_lattice, horizon, c0, partial_volume=partial_volume, cracks=pd_cracks,
+        no_fail=None if no_fail is None else np.asarray(no_fail)[:, pd_start:], pd_nodes=pd_nodes, dtype=dtype,
+    )
+    pd = PDForce(bonds=family, s_c=jnp.asarray(critical_stretch(material, horizon), dtype),
+                 rows=jnp.asarray(pd_nodes, dtype), rule=rule)
+    # XFE: elements of columns [0, n_xfe), corners [0, n_xfe]; the last node column is PD
+    xfe_lattice = _window(lattice, 0, n_xfe + 1)
+    layout = classify(xfe_lattice, np.ones((ny - 1, n_xfe), bool), list(cracks))
+    enrichment = build_enrichment(layout, material, dtype=dtype)
+    k_e = jnp.asarray(q4_stiffness(material.E, material.nu, lattice.dx, material.thickness), dtype)
+    xfe_rows = np.ones(xfe_lattice.shape, bool)
+    xfe_rows[:, -1] = False
+    m_u, m_a = lumped_mass(material, lattice.dx, enrichment, row_active=jnp.asarray(xfe_rows))
+    grid_mass = np.full(lattice.shape, float(material.rho) * lattice.volume)
+    grid_mass[:, :n_xfe] = np.asarray(m_u)[:, :n_xfe]
+    shape = (2,) + lattice.shape
+    mask, vel = velocity_bc if velocity_bc is not None else (np.zeros(shape, bool), np.zeros(shape))
+    zeros_a = jnp.zeros((enrichment.capacity, 2), dtype)
+
+    def blocks(grid, enriched):  # a (2, ny, nx) host field and an enriched block as the three dof blocks
+        grid = jnp.asarray(np.broadcast_to(grid, shape), dtype)
+        return grid[:, :, :pd_start], grid[:, :, pd_start:], enriched
+
+    model = CoupledModel(
+        lattice=lattice, material=material, n_xfe=n_xfe, pd_start=pd_start, pd=pd, element_stiffness=k_e,
+        enrichment=enrichment, xfe_rows=jnp.asarray(xfe_rows, dtype),
+        mass=blocks(grid_mass, jnp.broadcast_to(m_a[:, None], zeros_a.shape).astype(dtype)),
+        load=blocks(np.zeros(shape) if load is None else load, zeros_a),
+        free=blocks(~np.asarray(mask, bool), jnp.ones_like(zeros_a)),
+        velocity=blocks(np.where(mask, vel, 0.0), zeros_a),
+        critical_dt=0.0,
+    )
+    history = rule.initial(intact, dtype)
+    pd_dt = math.sqrt(2.0 * float(material.rho) * lattice.volume / (2.0 * float(jnp.sum(family.stiffness / family.length))))
+    key_u, key_a = jax.random.split(jax.random.PRNGKey(0))
+    x0 = blocks(np.asarray(jax.random.normal(key_u, shape, dtype)), jax.random.normal(key_a, zeros_a.shape, dtype))
+    power_dt = float(jax.jit(lambda x, mdl: critical_time_step(lambda d: mdl.stiffness(d, history), mdl.mass, x,
+                                                                power_iterations))(x0, model))
+    return dataclasses.replace(model, critical_dt=min(pd_dt, 0.95 * power_dt)), history

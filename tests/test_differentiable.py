@@ -1,0 +1,135 @@
+"""Differentiable breaking rules, smooth crack observables and gradients through a run (DESIGN.md §6)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxpd
+from jaxpd.breaking import HardBreaking, SigmoidBreaking, StraightThroughBreaking
+from jaxpd.calibrate import dump_times, nominal_theta, speed_function, with_rule
+from jaxpd.differentiable import (
+    checkpoint_levels, damage, observe_run, reach_time, soft_tip_x, tip_observable, window_slope, with_parameters,
+)
+from jaxpd.integrate import initial_state
+from jaxpd.observe import crack_state
+
+S_C = 1e-3
+HISTORY = jnp.array([0.0, 0.5e-3, 0.99e-3, 1.01e-3, 2e-3, 1e3])  # s_max; 1e3 marks a pre-cracked bond
+
+
+def test_breaking_rule_weights():
+    hard = HardBreaking().weight(HISTORY < S_C, S_C, jnp.float32)
+    sigmoid = SigmoidBreaking(tau=0.05).weight(HISTORY, S_C, jnp.float32)
+    sharp = SigmoidBreaking(tau=1e-4).weight(HISTORY, S_C, jnp.float32)
+    ste = StraightThroughBreaking(tau=0.05).weight(HISTORY, S_C, jnp.float32)
+    np.testing.assert_array_equal(ste, hard)
+    assert np.all((sigmoid > 0) & (sigmoid < 1) | (sigmoid == 0) | (sigmoid == 1))
+    assert np.all(np.diff(np.asarray(sigmoid)) < 0) and sigmoid[-1] == 0.0
+    np.testing.assert_allclose(sharp, hard, atol=1e-6)
+
+
+def test_straight_through_tangent_is_the_sigmoid_tangent():
+    def tangent(rule):
+        return jax.jvp(lambda s_c: rule.weight(HISTORY, s_c, jnp.float32), (S_C,), (S_C,))[1]
+
+    ste, sig = tangent(StraightThroughBreaking(tau=0.05)), tangent(SigmoidBreaking(tau=0.05))
+    np.testing.assert_allclose(ste, sig, rtol=1e-5, atol=1e-7)
+    grad = jax.grad(lambda s_c: StraightThroughBreaking(tau=0.05).weight(HISTORY, s_c, jnp.float32).sum())(S_C)
+    np.testing.assert_allclose(grad * S_C, ste.sum(), rtol=1e-5)
+
+
+def test_straight_through_run_equals_hard_run_and_has_a_tangent():
+    sim = jaxpd.crack_speed(1, t_end=14e-6)
+    hard = jaxpd.run(sim, progress=False)
+    model, history0 = with_rule(sim, StraightThroughBreaking(tau=0.05))
+    observe = tip_observable(sim.model.lattice, sim.cracks[0])
+
+    @jax.jit
+    def run(s_c):
+        m = with_parameters(model, s_c=s_c)
+        return observe_run(m, initial_state(m, history0), sim.dt, sim.n_steps // sim.dump_every, sim.dump_every,
+                           lambda mm, s: (damage(mm, s.bonds), observe(mm, s)))
+
+    (damages, _), (_, tips_dot) = jax.jvp(run, (model.pd.s_c,), (model.pd.s_c,))
+    np.testing.assert_array_equal(np.asarray(damages), hard.damage)
+    assert hard.summary["tip_x_m"][0] > 60e-3  # the crack has grown
+    assert np.all(np.isfinite(tips_dot)) and np.abs(tips_dot).max() > 1e-4  # m per unit log s_c
+
+
+def test_damage_equals_model_damage():
+    sim = jaxpd.crack_speed(1, t_end=1e-6)
+    model, history0 = with_rule(sim, SigmoidBreaking(tau=0.05))
+    history = history0 + jnp.linspace(0.0, 2e-3, history0.size).reshape(history0.shape)
+    np.testing.assert_allclose(damage(model, history), model.damage(history), atol=1e-6)
+
+
+def test_soft_tip_x_counts_cracked_columns_on_a_clean_field():
+    sim = jaxpd.crack_speed(1, t_end=1e-6)
+    lattice, crack = sim.model.lattice, sim.cracks[0]
+    x, y = lattice.coordinates()
+    row = int(np.argmin(np.abs(y[:, 0] - 20e-3)))
+    for n_columns in (0, 1, 17, 50):
+        field = np.zeros(lattice.shape)
+        field[row, (x[row] > crack.end[0]) & (x[row] < crack.end[0] + n_columns * lattice.dx)] = 1.0
+        soft = float(soft_tip_x(jnp.asarray(field), lattice, crack))
+        assert soft == pytest.approx(crack.end[0] + n_columns * lattice.dx, abs=1e-5 * lattice.dx)
+        if n_columns:  # the hard tip is the last cracked node, half a cell behind the column edge
+            assert soft - 0.5 * lattice.dx == pytest.approx(crack_state(field, lattice, crack).tips[0, 0], abs=1e-9)
+
+
+def test_window_slope_of_a_linear_series():
+    times = np.arange(11) * 2e-6
+    values = jnp.asarray(0.05 + 1580.0 * times)
+    assert float(window_slope(times, values, 6e-6, 16e-6)) == pytest.approx(1580.0, rel=1e-5)
+    with pytest.raises(ValueError, match="at least two dumps"):
+        window_slope(times, values, 5e-6, 5.5e-6)
+
+
+def test_reach_time():
+    times = np.arange(11) * 1.0
+    tips = jnp.asarray(0.1 * times)
+    sharp = float(reach_time(times, tips, 0.45, width=1e-4))
+    assert 4.0 <= sharp <= 5.0  # the tip passes 0.45 between t = 4 and t = 5
+    smooth = jax.grad(lambda x: reach_time(times, tips + x, 0.45, width=0.05))(0.0)
+    assert float(smooth) < 0  # a tip further ahead reaches the target earlier
+    assert float(reach_time(times, tips, 5.0, width=1e-4)) == pytest.approx(10.0)  # never: the last dump
+
+
+def test_checkpoint_levels():
+    assert checkpoint_levels(80) == (4, 4, 5) and checkpoint_levels(20) == (4, 5)
+    assert checkpoint_levels(1) == () and checkpoint_levels(7) == (7,) and checkpoint_levels(8) == (2, 4)
+    for n in range(1, 200):
+        assert int(np.prod(checkpoint_levels(n))) == n
+
+
+@pytest.fixture(scope="module")
+def relaxed64():
+    """Soda-lime case 1, float64, 16 µs, sigmoid breaking: soft mean speed over 6–16 µs, jitted."""
+    previous = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", True)
+    sim = jaxpd.crack_speed(1, dtype="float64", t_end=16e-6)
+    f, model, history0 = speed_function(sim, SigmoidBreaking(tau=0.05), 6e-6, 16e-6)
+    value = jax.jit(lambda theta: f(model, history0, theta))
+    yield value, nominal_theta(sim)
+    jax.config.update("jax_enable_x64", previous)
+
+
+def test_jvp_matches_central_differences(x64, relaxed64):
+    value, theta = relaxed64
+    jvp = jax.jit(lambda theta, e: jax.jvp(value, (theta,), (e,)))
+    for i, name in enumerate(("s_c", "E", "load_scale")):
+        e = jnp.zeros(3).at[i].set(theta[i])  # d speed / d log(parameter)
+        v0, slope = jvp(theta, e)
+        h = 1e-5
+        fd = (value(theta + h * e) - value(theta - h * e)) / (2 * h)
+        assert 1000 < float(v0) < 3000
+        assert abs(float(slope)) > 1.0, name
+        assert abs(float(slope - fd)) <= 1e-3 * abs(float(fd)), (name, float(slope), float(fd))
+
+
+def test_forward_and_reverse_mode_agree(x64, relaxed64):
+    value, theta = relaxed64
+    grad = jax.jit(jax.grad(value))(theta)
+    jac = jax.jit(jax.jacfwd(value))(theta)
+    np.testing.assert_allclose(grad * theta, jac * theta, rtol=1e-6)
