@@ -18,6 +18,7 @@ from jaxpd.cases import CASES as CASES
 from jaxpd.cases import branching as branching
 from jaxpd.cases import crack_speed as crack_speed
 from jaxpd.cases import get_case as get_case
+from jaxpd.cases import kalthoff_winkler as kalthoff_winkler
 from jaxpd.differentiable import observe_run as observe_run
 from jaxpd.differentiable import soft_tip_x as soft_tip_x
 from jaxpd.differentiable import window_slope as window_slope

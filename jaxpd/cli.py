@@ -35,16 +35,21 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     r = sub.add_parser("run", help="run a built-in case and write an HDF5 file")
     r.add_argument("name", metavar="CASE", choices=sorted(CASES), help=f"one of {', '.join(sorted(CASES))}")
-    r.add_argument("--model", default="pd", choices=["pd"], help="discretisation (default pd)")
-    r.add_argument("--case", type=int, default=1, choices=sorted(HORIZONS), help="paper case: delta = 4/2/1 mm")
+    r.add_argument("--model", default=None, choices=["pd", "coupled"],
+                   help="discretisation (default: pd for the glass plates, coupled for kalthoff_winkler)")
+    r.add_argument("--case", type=int, default=1, choices=sorted(HORIZONS),
+                   help="paper case: delta = 4/2/1 mm (glass plates; kalthoff_winkler has case 1 only)")
     r.add_argument("--dx", type=_positive_float("--dx"), help="lattice spacing (m), default horizon/4")
     r.add_argument("--horizon", type=_positive_float("--horizon"), help="PD horizon delta (m)")
-    r.add_argument("--load", type=_positive_float("--load"), help="edge traction (Pa)")
+    r.add_argument("--load", type=_positive_float("--load"),
+                   help="edge traction (Pa); impact velocity (m/s) for kalthoff_winkler")
     r.add_argument("--t-end", type=_positive_float("--t-end"), help="simulated time (s)")
     r.add_argument("--dt", type=_positive_float("--dt"), help="time step (s)")
     r.add_argument("--dump-interval", type=_positive_float("--dump-interval"), help="time between dumps (s)")
     r.add_argument("--partial-volume", choices=["full", "linear", "exact"], default="full")
     r.add_argument("--dtype", choices=["float32", "float64"], default="float32")
+    r.add_argument("--scheme", choices=["explicit", "implicit"], default="explicit",
+                   help="central difference (default) or the paper's implicit Newmark with BiCGSTAB")
     r.add_argument("--allow-unstable", action="store_true", help="accept dt above the stable step")
     r.add_argument("--save-displacement", action="store_true", help="also dump displacement fields")
     r.add_argument("--out", default=None, help="output HDF5 file (default jaxpd_CASE.h5)")
@@ -80,11 +85,11 @@ def _run(args) -> int:
     if args.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
     from jaxpd.cases import get_case
-    from jaxpd.runner import InstabilityError, run
+    from jaxpd.runner import InstabilityError, SolverError, run
 
-    options = dict(case=args.case, model=args.model, dtype=args.dtype, partial_volume=args.partial_volume,
-                   allow_unstable=args.allow_unstable)
-    for key in ("dx", "horizon", "load", "t_end", "dt", "dump_interval"):
+    options = dict(case=args.case, dtype=args.dtype, partial_volume=args.partial_volume,
+                   allow_unstable=args.allow_unstable, scheme=args.scheme)
+    for key in ("model", "dx", "horizon", "load", "t_end", "dt", "dump_interval"):
         value = getattr(args, key)
         if value is not None:
             options[key] = value
@@ -92,7 +97,7 @@ def _run(args) -> int:
     out = args.out or f"jaxpd_{args.name}.h5"
     try:
         result = run(sim, out, save_displacement=args.save_displacement, progress=None if not args.quiet else False)
-    except InstabilityError as err:
+    except (InstabilityError, SolverError) as err:
         print(f"jaxpd: {err}; dumps before it are in {out}", file=sys.stderr)
         return EXIT_UNSTABLE
     summary = dict(result.summary, out=out)

@@ -199,10 +199,11 @@ def build_coupled_model(
     xfe_lattice = _window(lattice, 0, n_xfe + 1)
     layout = classify(xfe_lattice, np.ones((ny - 1, n_xfe), bool), list(cracks))
     enrichment = build_enrichment(layout, material, dtype=dtype)
-    k_e = jnp.asarray(q4_stiffness(material.E, material.nu, lattice.dx, material.thickness), dtype)
+    k_e = jnp.asarray(jax.jit(q4_stiffness, static_argnums=4)(material.E, material.nu, lattice.dx, material.thickness,
+                                                               True), dtype)
     xfe_rows = np.ones(xfe_lattice.shape, bool)
     xfe_rows[:, -1] = False
-    m_u, m_a = lumped_mass(material, lattice.dx, enrichment, row_active=jnp.asarray(xfe_rows))
+    m_u, m_a = jax.jit(lumped_mass)(material, lattice.dx, enrichment, jnp.asarray(xfe_rows))
     grid_mass = np.full(lattice.shape, float(material.rho) * lattice.volume)
     grid_mass[:, :n_xfe] = np.asarray(m_u)[:, :n_xfe]
     shape = (2,) + lattice.shape

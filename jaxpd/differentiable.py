@@ -69,7 +69,8 @@ def soft_tip_x(damage: jnp.ndarray, lattice: Lattice, crack: Segment, *, thresho
     z = (φ − threshold)/width, z₀ its value at φ = 0 (so undamaged nodes weigh exactly 0);
     a column is cracked with probability 1 − Π_rows(1 − w); the tip is the pre-crack end plus
     Δx times the number of cracked columns. On a clean field (φ ∈ {0, 1}) of a crack without
-    gaps this is the column count to 1e-5 Δx; it is smooth in φ. ``damage``: ``(ny, nx)``.
+    gaps this is the column count to exp(−(1 − threshold)/width) ≈ 2e-6 Δx per cracked column;
+    it is smooth in φ. ``damage``: ``(ny, nx)``.
     """
     x, _ = lattice.coordinates()
     tip = float(crack.end[0])
@@ -117,8 +118,8 @@ def _nested_scan(body: Callable, carry, levels: tuple[int, ...], checkpoint: boo
 
 def observe_run(model, state: State, dt, n_dumps: int, steps_per_dump: int, observable: Callable,
                 *, checkpoint: bool = True) -> jnp.ndarray:
-    """Run ``n_dumps * steps_per_dump`` steps and return ``observable(model, state)`` at t = 0 and
-    after every dump, stacked to ``(n_dumps + 1, ...)``.
+    """Run ``n_dumps * steps_per_dump`` steps and return ``observable(model, state)`` (an array or
+    a pytree of arrays) at t = 0 and after every dump, stacked to ``(n_dumps + 1, ...)``.
 
     Differentiable in everything ``model`` holds. Forward mode (``jax.jvp``) needs memory
     independent of the number of steps. For reverse mode ``checkpoint`` nests the scans over
@@ -136,7 +137,7 @@ def observe_run(model, state: State, dt, n_dumps: int, steps_per_dump: int, obse
 
     _, values = _nested_scan(chunk, state, checkpoint_levels(n_dumps), checkpoint)
     first = observable(model, state)
-    return jnp.concatenate([first[None], values])
+    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), first, values)
 
 
 def window_slope(times, values, t_start: float, t_end: float) -> jnp.ndarray:

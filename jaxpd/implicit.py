@@ -24,11 +24,8 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from jaxpd.integrate import State
-
-
-def _map(fn, *trees):
-    return jax.tree.map(fn, *trees)
+from jaxpd.integrate import State, all_finite
+from jaxpd.integrate import tree_apply as _map
 
 
 def _dot(x, y) -> jnp.ndarray:
@@ -43,10 +40,6 @@ def _div(a, b):
     """a / b, 0 where b = 0 (BiCGSTAB breakdown guard)."""
     nonzero = b != 0
     return jnp.where(nonzero, a / jnp.where(nonzero, b, 1), 0)
-
-
-def _finite(tree) -> jnp.ndarray:
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in jax.tree.leaves(tree)]))
 
 
 def bicgstab(matvec, b, x0, inv_diag, tol, maxiter):
@@ -102,8 +95,9 @@ def bicgstab(matvec, b, x0, inv_diag, tol, maxiter):
 class ImplicitNewmark(eqx.Module):
     """Parameters of the implicit Newmark scheme and its Krylov solve.
 
-    - ``tol``: relative residual ‖b − K̃x‖/‖b‖ at which BiCGSTAB stops; use ≳ 10·eps of the dof
-      dtype (1e-8 suits float64; use ~1e-6 in float32, where 1e-8 is below round-off).
+    - ``tol``: BiCGSTAB stops at ‖r‖ ≤ tol·‖r₀‖, r₀ the out-of-balance force of the explicit
+      predictor (see :func:`implicit_newmark_step`). The loop tests the recursive residual, so
+      1e-8 also ends in float32 (2 iterations at 25 ns), where the true residual stalls at ~1e-7.
     - ``maxiter``: BiCGSTAB iteration cap per step.
     - ``alpha``: Newmark α (¼: average acceleration); ``delta``: Newmark δ (½).
       Unconditionally stable for δ ≥ ½ and α ≥ (δ + ½)²/4 (paper Eq. 39 states 0.5 ≤ δ ≤ 2α).
@@ -119,46 +113,51 @@ def implicit_newmark_step(model, state: State, dt, scheme: ImplicitNewmark = Imp
     """One implicit Newmark step of size ``dt`` (s) for any model with the
     :class:`~jaxpd.model.Model` interface (dofs may be a pytree, e.g. XFEM's ``(u, a)``).
 
-    - Solves (K + A1 M) δ_{t+Δt} = F + M(A1 δ_t + A2 δ̇_t + A3 δ̈_t) matrix-free with
-      K x = ``model.stiffness(x, state.bonds)`` (bonds frozen at the start of the step), by
-      :func:`bicgstab` warm-started from the explicit predictor δ_t + Δt δ̇_t + Δt²/2 δ̈_t.
-      The Jacobi preconditioner is (A1 M)⁻¹ only: diag(K) is not available from the model
-      interface, and A1 M dominates K̃ at explicit-size steps (cond(M⁻¹K̃) ≈ 1.4 at 25 ns).
+    - Solves (K + A1 M) δ_{t+Δt} = F + M(A1 δ_t + A2 δ̇_t + A3 δ̈_t) matrix-free, with
+      K x = ``model.stiffness(x, state.bonds)`` (bonds frozen at the start of the step), as
+      K̃ Δ = r₀ for the correction Δ = δ_{t+Δt} − δᵖ to the explicit predictor
+      δᵖ = δ_t + Δt δ̇_t + Δt²/2 δ̈_t, whose residual is r₀ = F − K δᵖ − M δ̈_t (the same
+      equations, without the cancellation of the large A1 M δ terms, which matters in float32).
+      Then δ̈_{t+Δt} = δ̈_t + A1 Δ, which is A1(δ_{t+Δt} − δ_t) − A2 δ̇_t − A3 δ̈_t exactly.
+    - :func:`bicgstab` starts from Δ = 0 with the Jacobi preconditioner (A1 M)⁻¹ only: diag(K)
+      is not available from the model interface, and A1 M dominates K̃ at explicit-size steps
+      (cond(M⁻¹K̃) ≈ 1.4 at 25 ns).
     - Dofs with a prescribed velocity (``model.free == 0``) move to δ_t + Δt·velocity with
       zero acceleration; massless dofs (``model.inverse_mass == 0``, e.g. unused enriched rows)
-      stay at zero: both get identity rows in K̃ with the prescribed value as right-hand side.
+      stay where they are (at 0): both get identity rows in K̃ and Δ = 0.
     - The bond history is then updated once at δ_{t+Δt} by ``model.internal_force`` (breaking
-      only masks bonds); the acceleration is the Newmark-consistent one from the update
-      formula (not M⁻¹(F − Kδ) with the new bonds), so newly broken bonds act from the next step.
+      only masks bonds); the acceleration is the Newmark-consistent one above (not
+      M⁻¹(F − Kδ) with the new bonds), so newly broken bonds act from the next step on.
     - ``failed_step`` records the first step whose state is not finite.
 
     Returns ``(state, iterations, residual)``: the new :class:`~jaxpd.integrate.State`, the
-    BiCGSTAB iterations (int32; ``== scheme.maxiter`` means not converged; 0 when the predictor
-    already meets ``tol``) and the true relative residual of the solve.
+    BiCGSTAB iterations (int32; ``== scheme.maxiter`` means not converged) and the true
+    relative residual ‖r₀ − K̃Δ‖/‖r₀‖ (0 when r₀ = 0).
     """
     alpha, delta = scheme.alpha, scheme.delta
-    a1, a2, a3 = 1.0 / (alpha * dt * dt), 1.0 / (alpha * dt), 0.5 / alpha - 1.0
+    a1 = 1.0 / (alpha * dt * dt)
     history = state.bonds
     solve = _map(lambda free, inv: free * (inv > 0).astype(free.dtype), model.free, model.inverse_mass)
-    fixed = _map(lambda free, u, vel: (1 - free) * (u + dt * vel), model.free, state.u, model.velocity)
+    predictor = _map(lambda s, free, u, v, a, vel: s * (u + dt * v + (0.5 * dt * dt) * a)
+                     + (1 - free) * (u + dt * vel) + (free - s) * u,
+                     solve, model.free, state.u, state.v, state.a, model.velocity)
 
     def matvec(x):
         kx = model.stiffness(x, history)
         return _map(lambda s, k, m, x: s * (k + a1 * m * x) + (1 - s) * x, solve, kx, model.mass, x)
 
-    rhs = _map(lambda s, f, p, m, u, v, a: s * (f + m * (a1 * u + a2 * v + a3 * a)) + p,
-               solve, model.load, fixed, model.mass, state.u, state.v, state.a)
-    guess = _map(lambda s, p, u, v, a: s * (u + dt * v + (0.5 * dt * dt) * a) + p,
-                 solve, fixed, state.u, state.v, state.a)
+    k_predictor = model.stiffness(predictor, history)
+    r0 = _map(lambda s, f, k, m, a: s * (f - k - m * a), solve, model.load, k_predictor, model.mass, state.a)
     inv_diag = _map(lambda s, inv: s * inv / a1 + (1 - s), solve, model.inverse_mass)
-    u, iterations, residual = bicgstab(matvec, rhs, guess, inv_diag, scheme.tol, scheme.maxiter)
+    zeros = _map(jnp.zeros_like, r0)
+    correction, iterations, residual = bicgstab(matvec, r0, zeros, inv_diag, scheme.tol, scheme.maxiter)
 
-    acc = _map(lambda s, u1, u0, v, a: s * (a1 * (u1 - u0) - a2 * v - a3 * a),
-               solve, u, state.u, state.v, state.a)
+    u = _map(jnp.add, predictor, correction)
+    acc = _map(lambda s, a, d: s * (a + a1 * d), solve, state.a, correction)
     vel = _map(lambda v, a0, a1_: v + dt * ((1 - delta) * a0 + delta * a1_), state.v, state.a, acc)
     _, history = model.internal_force(u, history)
     step = state.step + 1
-    healthy = _finite(u) & _finite(vel) & _finite(acc)
+    healthy = all_finite(u) & all_finite(vel) & all_finite(acc)
     failed = jnp.where((state.failed_step < 0) & ~healthy, step, state.failed_step)
     new = State(u=u, v=vel, a=acc, bonds=history, t=state.t + dt, step=step, failed_step=failed)
     return new, iterations, residual
@@ -169,8 +168,9 @@ def advance_implicit(model, state: State, dt, n_steps: int, scheme: ImplicitNewm
     """Advance ``state`` by ``n_steps`` implicit Newmark steps of ``dt`` (s) in one ``lax.scan``.
 
     Returns ``(state, iterations, residuals)``: the final state and, per step, the BiCGSTAB
-    iterations ``(n_steps,)`` int32 and true relative residuals ``(n_steps,)``. A step converged
-    iff its iterations < ``scheme.maxiter``; its residual is then ≈ ``scheme.tol`` or round-off.
+    iterations ``(n_steps,)`` int32 and true relative residuals ``(n_steps,)``. Check a step's
+    convergence as iterations < ``scheme.maxiter`` and residual ≲ ``scheme.tol`` (or round-off;
+    a rare BiCGSTAB breakdown stops early with a large residual).
     """
 
     def body(s, _):

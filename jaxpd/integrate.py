@@ -29,27 +29,30 @@ class State(eqx.Module):
     failed_step: jnp.ndarray
 
 
-def _tree(fn, *trees):
+def tree_apply(fn, *trees):
+    """``fn`` applied leaf by leaf to dof pytrees of one structure."""
     return jax.tree.map(fn, *trees)
 
 
 def _acceleration(model, u, history):
     force, history = model.internal_force(u, history)
-    return _tree(lambda f, load, free, inv: free * (f + load) * inv, force, model.load, model.free,
+    return tree_apply(lambda f, load, free, inv: free * (f + load) * inv, force, model.load, model.free,
                  model.inverse_mass), history
 
 
-def _finite(tree) -> jnp.ndarray:
+def all_finite(tree) -> jnp.ndarray:
+    """Whether every leaf of ``tree`` is finite (a NaN or inf anywhere makes it False)."""
     return jnp.all(jnp.stack([jnp.isfinite(jnp.sum(leaf)) for leaf in jax.tree.leaves(tree)]))
 
 
+@eqx.filter_jit
 def initial_state(model, history, u0=None) -> State:
     """State at t = 0: ``u0`` (default 0), prescribed velocities, a0 = M⁻¹(F − K u0)."""
-    u0 = _tree(jnp.zeros_like, model.mass) if u0 is None else _tree(lambda x: jnp.asarray(x, model.dtype), u0)
+    u0 = tree_apply(jnp.zeros_like, model.mass) if u0 is None else tree_apply(lambda x: jnp.asarray(x, model.dtype), u0)
     a0, history = _acceleration(model, u0, history)
     return State(
         u=u0,
-        v=_tree(lambda free, vel: (1 - free) * vel, model.free, model.velocity),
+        v=tree_apply(lambda free, vel: (1 - free) * vel, model.free, model.velocity),
         a=a0,
         bonds=history,
         t=jnp.zeros((), model.dtype),
@@ -60,11 +63,11 @@ def initial_state(model, history, u0=None) -> State:
 
 def central_difference_step(model, state: State, dt) -> State:
     """One explicit central-difference (Newmark β = 0, γ = ½) step of size ``dt`` (s)."""
-    u = _tree(lambda u, v, a: u + dt * v + (0.5 * dt * dt) * a, state.u, state.v, state.a)
+    u = tree_apply(lambda u, v, a: u + dt * v + (0.5 * dt * dt) * a, state.u, state.v, state.a)
     a, history = _acceleration(model, u, state.bonds)
-    v = _tree(lambda v, a0, a1: v + (0.5 * dt) * (a0 + a1), state.v, state.a, a)
+    v = tree_apply(lambda v, a0, a1: v + (0.5 * dt) * (a0 + a1), state.v, state.a, a)
     step = state.step + 1
-    healthy = _finite(a) & _finite(u)
+    healthy = all_finite(a) & all_finite(u)
     failed = jnp.where((state.failed_step < 0) & ~healthy, step, state.failed_step)
     return State(u=u, v=v, a=a, bonds=history, t=state.t + dt, step=step, failed_step=failed)
 

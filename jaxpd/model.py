@@ -46,6 +46,18 @@ class Model(eqx.Module):
         return 1.0 / self.mass
 
     @property
+    def n_pd_nodes(self) -> int:
+        return self.lattice.n_nodes
+
+    @property
+    def n_xfe_nodes(self) -> int:
+        return 0
+
+    @property
+    def n_cut_elements(self) -> int:
+        return 0
+
+    @property
     def n_bonds(self) -> int:
         """Number of bonds in the family (each counted once)."""
         return int(np.asarray(self.pd.bonds.family).sum())

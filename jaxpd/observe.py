@@ -113,6 +113,28 @@ class CrackHistory:
     def max_speed(self) -> float:
         return float(np.nanmax(self.speeds)) if len(self.speeds) > 1 else float("nan")
 
+    def angle_deg(self, over: float) -> float:
+        """Angle (degrees, 0–180) between the +x axis and the crack's first ``over`` metres of growth.
+
+        The least-squares line through the seed and the tips of the dumps whose tip lies within
+        ``over`` of the seed (the first tip beyond it included); NaN before any growth.
+        """
+        seed = self.tips[0][0]
+        path = [seed]
+        for tips in self.tips[1:]:
+            tip = tips[0]
+            if np.hypot(*(tip - seed)) > 1e-12:
+                path.append(tip)
+            if np.hypot(*(tip - seed)) >= over:
+                break
+        if len(path) < 2:
+            return float("nan")
+        d = np.asarray(path) - seed
+        direction = np.linalg.svd(d, full_matrices=False)[2][0]  # least-squares line through the seed
+        if direction @ d[-1] < 0:
+            direction = -direction
+        return float(np.degrees(np.arctan2(abs(direction[1]), direction[0])))
+
     def growth_time(self, min_growth: float) -> float:
         """First dump time (s) at which some tip moved more than ``min_growth`` (m); NaN if never."""
         start = self.tips[0][0]

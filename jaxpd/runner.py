@@ -11,10 +11,15 @@ import equinox as eqx
 import jax
 import numpy as np
 
+from jaxpd.implicit import ImplicitNewmark, advance_implicit
 from jaxpd.integrate import State, advance
 from jaxpd.io import DumpWriter
 from jaxpd.observe import CrackHistory, crack_history
 from jaxpd.simulation import Simulation
+
+
+class SolverError(RuntimeError):
+    """The implicit scheme's Krylov solve did not converge."""
 
 
 class InstabilityError(RuntimeError):
@@ -51,8 +56,23 @@ class Result:
     summary: dict
 
 
+#: Growth (m) that counts as crack initiation, in lattice spacings.
+INITIATION_GROWTH_DX = 2
+#: Length of crack growth (m) over which the crack angle is measured.
+ANGLE_LENGTH = 20e-3
+
+
+def _finite_or_none(value: float):
+    return float(value) if np.isfinite(value) else None
+
+
 def summarize(times, damage, lattice, cracks, **extra) -> tuple[dict, list[CrackHistory]]:
-    """The run summary (JSON-ready) and crack histories from dumped damage fields."""
+    """The run summary (JSON-ready) and crack histories from dumped damage fields.
+
+    Per tracked crack: branch point, tips at the last dump and at every dump, speeds (Eq. 40), the
+    initiation time (first dump with the tip more than 2Δx from the pre-crack's end) and the angle
+    of its first 20 mm of growth to the +x axis.
+    """
     histories = [crack_history(times, damage, lattice, c) for c in cracks]
     summary = dict(n_nodes=lattice.n_nodes, n_dumps=len(times), t_last_s=float(times[-1]) if len(times) else 0.0)
     summary.update(extra)
@@ -65,11 +85,21 @@ def summarize(times, damage, lattice, cracks, **extra) -> tuple[dict, list[Crack
             max_speed_m_s=h.max_speed,
             speeds_m_s=[None if not np.isfinite(v) else float(v) for v in h.speeds],
             tips_m=[tips.tolist() for tips in h.tips],
+            initiation_time_s=_finite_or_none(h.growth_time(INITIATION_GROWTH_DX * lattice.dx)),
+            crack_angle_deg=_finite_or_none(h.angle_deg(ANGLE_LENGTH)),
         ))
     if per_crack:
         summary.update({k: per_crack[0][k] for k in ("branch_x_m", "tip_x_m", "max_speed_m_s")})
+        summary.update({k: [c[k] for c in per_crack] for k in ("initiation_time_s", "crack_angle_deg")})
     summary["cracks"] = per_crack
     return summary, histories
+
+
+def _krylov_summary(iterations) -> dict:
+    if not iterations:
+        return {}
+    its = np.concatenate(iterations)
+    return dict(krylov_iterations_mean=float(its.mean()), krylov_iterations_max=int(its.max()))
 
 
 def _progress(total, enabled):
@@ -107,16 +137,25 @@ def run(sim: Simulation, out=None, *, save_displacement: bool = False, progress:
             writer.append(t, int(s.step), broken[-1], damage, np.asarray(model.grid_displacement(s.u)) if save_displacement else None)
 
     bar = _progress(sim.n_steps, progress)
+    implicit = ImplicitNewmark()
+    iterations = []
     start = time.perf_counter()
     try:
         dump(state)
         done = 0
         while done < sim.n_steps:
             chunk = min(sim.dump_every, sim.n_steps - done)
-            state = advance(model, state, sim.dt, chunk)
+            if sim.scheme == "implicit":
+                state, its, _ = advance_implicit(model, state, sim.dt, chunk, implicit)
+                iterations.append(np.asarray(its))
+            else:
+                state = advance(model, state, sim.dt, chunk)
             failed = int(state.failed_step)
             if failed >= 0:
                 raise InstabilityError(failed, sim.dt)
+            if iterations and iterations[-1].max() >= implicit.maxiter:
+                bad = done + 1 + int(np.argmax(iterations[-1] >= implicit.maxiter))
+                raise SolverError(f"BiCGSTAB did not converge in {implicit.maxiter} iterations at step {bad}")
             done += chunk
             dump(state)
             if bar is not None:
@@ -125,7 +164,9 @@ def run(sim: Simulation, out=None, *, save_displacement: bool = False, progress:
         wall = time.perf_counter() - start
         summary, histories = summarize(
             np.asarray(times), np.stack(damages), lattice, sim.cracks, case=sim.name, dtype=sim.dtype,
-            n_steps=sim.n_steps, n_bonds=model.n_bonds, wall_s=wall,
+            n_steps=sim.n_steps, n_bonds=model.n_bonds, n_pd_nodes=model.n_pd_nodes, n_xfe_nodes=model.n_xfe_nodes,
+            n_cut_elements=model.n_cut_elements, scheme=sim.scheme, wall_s=wall,
+            **_krylov_summary(iterations),
             dt_s=sim.dt, status="ok",
         )
         if writer is not None:

@@ -7,7 +7,7 @@ from typing import Any
 
 import jax.numpy as jnp
 
-from jaxpd.checks import require, require_positive
+from jaxpd.checks import require, require_choice, require_positive
 from jaxpd.geometry import Segment
 from jaxpd.integrate import State, initial_state
 
@@ -20,6 +20,8 @@ class Simulation:
     - ``model``: a :class:`~jaxpd.model.Model`; ``state``: the initial :class:`~jaxpd.integrate.State`.
     - ``dt``: time step (s); ``n_steps``: steps to take; ``dump_every``: steps between dumps.
     - ``cracks``: pre-cracks whose growth is tracked (one tracked crack each).
+    - ``scheme``: ``"explicit"`` (central difference) or ``"implicit"`` (the paper's listed
+      average-acceleration Newmark scheme).
     """
 
     name: str
@@ -30,20 +32,28 @@ class Simulation:
     dump_every: int
     cracks: tuple[Segment, ...] = ()
     config: dict = dataclasses.field(default_factory=dict)
+    scheme: str = "explicit"
 
     @property
     def dtype(self) -> str:
         return str(self.model.dtype)
 
 
+SCHEMES = ("explicit", "implicit")
+
+
 def make_simulation(
-    name, model, history, *, dt, t_end, dump_interval, cracks=(), config=None, allow_unstable=False
+    name, model, history, *, dt, t_end, dump_interval, cracks=(), config=None, allow_unstable=False,
+    scheme="explicit",
 ) -> Simulation:
     """Check the time parameters and assemble a :class:`Simulation`.
 
-    ``dt`` (s) above the model's stable step is refused unless ``allow_unstable``; ``t_end`` and
-    ``dump_interval`` (s) are rounded to whole steps.
+    ``dt`` (s) above the model's stable step is refused unless ``allow_unstable`` (the implicit
+    scheme is unconditionally stable for linear problems, but the check is kept: accuracy and
+    bond breaking need explicit-size steps); ``t_end`` and ``dump_interval`` (s) are rounded to
+    whole steps; ``scheme`` is ``"explicit"`` or ``"implicit"``.
     """
+    require_choice("scheme", scheme, SCHEMES)
     require_positive("dt", dt, "s")
     require_positive("t_end", t_end, "s")
     require_positive("dump_interval", dump_interval, "s")
@@ -58,6 +68,6 @@ def make_simulation(
     state = initial_state(model, history)
     cfg = dict(config or {})
     cfg.update(dt_s=dt, t_end_s=n_steps * dt, dump_every=dump_every, n_steps=n_steps, stable_dt_s=stable,
-               dtype=str(jnp.dtype(model.dtype)))
+               dtype=str(jnp.dtype(model.dtype)), scheme=scheme)
     return Simulation(name=name, model=model, state=state, dt=float(dt), n_steps=n_steps,
-                      dump_every=dump_every, cracks=tuple(cracks), config=cfg)
+                      dump_every=dump_every, cracks=tuple(cracks), config=cfg, scheme=scheme)

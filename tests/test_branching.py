@@ -1,9 +1,8 @@
 """The Ha & Bobaru branching plate and the soda-lime crack-speed plate, pure PD (REFERENCE.md §2)."""
 
-import functools
-
 import numpy as np
 import pytest
+from runs import case_run
 
 import jaxpd
 from jaxpd.observe import mirror_asymmetry
@@ -11,9 +10,8 @@ from jaxpd.observe import mirror_asymmetry
 C_R_SODA_LIME = jaxpd.rayleigh_speed(jaxpd.soda_lime())  # ν = 1/3: 3058 m/s, the lower value
 
 
-@functools.cache
 def _run(name, case, dtype="float32"):
-    return jaxpd.run(jaxpd.get_case(name, case=case, dtype=dtype), progress=False)
+    return case_run(name, case, "pd", dtype)
 
 
 @pytest.mark.parametrize("case", [1, 2])
@@ -36,7 +34,7 @@ def test_no_growth_before_first_wave_reaches_tip():
     assert result.n_broken[-1] >= result.n_broken[0]  # sanity: the count is live
 
 
-def test_branching_float64_is_mirror_symmetric_and_matches_float32(x64):
+def test_branching_float64_is_mirror_symmetric_and_matches_float32():
     r64 = _run("branching", 1, "float64")
     r32 = _run("branching", 1)
     assert mirror_asymmetry(r64.damage[-1]) == 0.0

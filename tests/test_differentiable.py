@@ -49,10 +49,12 @@ def test_straight_through_run_equals_hard_run_and_has_a_tangent():
     def run(s_c):
         m = with_parameters(model, s_c=s_c)
         return observe_run(m, initial_state(m, history0), sim.dt, sim.n_steps // sim.dump_every, sim.dump_every,
-                           lambda mm, s: (damage(mm, s.bonds), observe(mm, s)))
+                           lambda mm, s: (mm.pd.n_broken(s.bonds), mm.pd.weights(s.bonds), observe(mm, s)))
 
-    (damages, _), (_, tips_dot) = jax.jvp(run, (model.pd.s_c,), (model.pd.s_c,))
-    np.testing.assert_array_equal(np.asarray(damages), hard.damage)
+    (n_broken, weights, _), (_, _, tips_dot) = jax.jvp(run, (model.pd.s_c,), (model.pd.s_c,))
+    np.testing.assert_array_equal(np.asarray(n_broken), hard.n_broken)
+    hard_weights = np.asarray(sim.model.pd.weights(hard.state.bonds))
+    np.testing.assert_array_equal(np.asarray(weights[-1]), hard_weights)
     assert hard.summary["tip_x_m"][0] > 60e-3  # the crack has grown
     assert np.all(np.isfinite(tips_dot)) and np.abs(tips_dot).max() > 1e-4  # m per unit log s_c
 
@@ -64,7 +66,7 @@ def test_damage_equals_model_damage():
     np.testing.assert_allclose(damage(model, history), model.damage(history), atol=1e-6)
 
 
-def test_soft_tip_x_counts_cracked_columns_on_a_clean_field():
+def test_soft_tip_x_counts_cracked_columns_on_a_clean_field(x64):
     sim = jaxpd.crack_speed(1, t_end=1e-6)
     lattice, crack = sim.model.lattice, sim.cracks[0]
     x, y = lattice.coordinates()
@@ -72,10 +74,12 @@ def test_soft_tip_x_counts_cracked_columns_on_a_clean_field():
     for n_columns in (0, 1, 17, 50):
         field = np.zeros(lattice.shape)
         field[row, (x[row] > crack.end[0]) & (x[row] < crack.end[0] + n_columns * lattice.dx)] = 1.0
-        soft = float(soft_tip_x(jnp.asarray(field), lattice, crack))
-        assert soft == pytest.approx(crack.end[0] + n_columns * lattice.dx, abs=1e-5 * lattice.dx)
+        soft = float(soft_tip_x(jnp.asarray(field, jnp.float64), lattice, crack))
+        tolerance = 3e-6 * lattice.dx * max(n_columns, 1)
+        assert soft == pytest.approx(crack.end[0] + n_columns * lattice.dx, abs=tolerance)
         if n_columns:  # the hard tip is the last cracked node, half a cell behind the column edge
-            assert soft - 0.5 * lattice.dx == pytest.approx(crack_state(field, lattice, crack).tips[0, 0], abs=1e-9)
+            hard_tip = crack_state(field, lattice, crack).tips[0, 0]
+            assert soft - 0.5 * lattice.dx == pytest.approx(hard_tip, abs=tolerance)
 
 
 def test_window_slope_of_a_linear_series():

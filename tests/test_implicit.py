@@ -109,12 +109,13 @@ def test_xfem_pytree_dofs_and_padded_rows(x64):
     padded[::7] = True  # massless rows, as unused table rows are: both schemes hold them at 0
     model = eqx.tree_at(lambda m: m.mass, model, (model.mass[0], jnp.where(padded[:, None], 0.0, model.mass[1])))
     state = jaxpd.initial_state(model, history)
-    explicit = jaxpd.advance(model, state, DT, 200)
-    implicit, iterations, _ = advance_implicit(model, state, DT, 200)
+    dt = DT / 4  # the step load excites the mesh's top frequencies: keep the O((ωΔt)²) scheme gap small
+    explicit = jaxpd.advance(model, state, dt, 800)
+    implicit, iterations, _ = advance_implicit(model, state, dt, 800)
     assert np.all(np.asarray(implicit.u[1])[padded] == 0)
     assert np.all(np.asarray(iterations) < 100)
-    assert _rel(implicit.u[0], explicit.u[0]) < 2e-2
-    assert _rel(implicit.u[1], explicit.u[1]) < 5e-2
+    assert _rel(implicit.u[0], explicit.u[0]) < 1e-2  # 4.0e-3 (1.6e-2 at Δt/2, 4.0e-2 at Δt)
+    assert _rel(implicit.u[1], explicit.u[1]) < 1e-2  # 6.0e-3
 
 
 def test_energy_is_conserved_without_breaking(x64):
@@ -135,7 +136,7 @@ def test_energy_is_conserved_without_breaking(x64):
     print(f"energy drift over 1000 implicit steps: {drift:.2e}")
     assert int(model.n_broken(state.bonds)) == 0
     assert moved > 0.3
-    assert drift < 1e-3
+    assert drift < 1e-6  # 0.1 % asked; ~1e-10 measured (exact up to the solver tolerance)
 
 
 def _implicit_run(sim, scheme):
@@ -157,7 +158,7 @@ def test_branching_case1_implicit_matches_explicit_branch_point():
     explicit_x = jaxpd.run(sim, progress=False).summary["branch_x_m"]
     explicit_wall = time.perf_counter() - start
     start = time.perf_counter()
-    history, iterations = _implicit_run(sim, ImplicitNewmark(tol=1e-6))  # float32: tol above round-off
+    history, iterations = _implicit_run(sim, ImplicitNewmark())
     implicit_wall = time.perf_counter() - start
     implicit_x = float(history.branch_point[0])
     print(f"case 1: explicit {explicit_wall:.1f} s, branch x {explicit_x * 1e3:.2f} mm; implicit "

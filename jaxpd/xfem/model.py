@@ -56,6 +56,18 @@ class XFEMModel(eqx.Module):
     def n_bonds(self) -> int:
         return 0
 
+    @property
+    def n_pd_nodes(self) -> int:
+        return 0
+
+    @property
+    def n_xfe_nodes(self) -> int:
+        return self.lattice.n_nodes
+
+    @property
+    def n_cut_elements(self) -> int:
+        return int(np.sum(np.asarray(self.enrichment.heaviside.nodes)[:, 0] < self.lattice.n_nodes))
+
     def internal_force(self, dofs, history):
         """Restoring force −K d on both dof blocks (N); the (empty) history passes through."""
         f_u, f_a = internal_force(dofs[0], dofs[1], self.element_stiffness, self.enrichment)
@@ -107,8 +119,9 @@ def build_xfem_model(
     layout = classify(lattice, np.ones((lattice.ny - 1, lattice.nx - 1), bool), list(cracks),
                       tip_enrichment=tip_enrichment)
     enrichment = build_enrichment(layout, material, plane_stress=plane_stress, dtype=dtype)
-    k_e = jnp.asarray(q4_stiffness(material.E, material.nu, lattice.dx, material.thickness, plane_stress), dtype)
-    m_u, m_a = lumped_mass(material, lattice.dx, enrichment)
+    k_e = jnp.asarray(jax.jit(q4_stiffness, static_argnums=4)(material.E, material.nu, lattice.dx,
+                                                               material.thickness, plane_stress), dtype)
+    m_u, m_a = jax.jit(lumped_mass)(material, lattice.dx, enrichment)
     shape = (2,) + lattice.shape
     mass = (jnp.broadcast_to(m_u, shape).astype(dtype), jnp.broadcast_to(m_a[:, None], (enrichment.capacity, 2)).astype(dtype))
     mask, vel = velocity_bc if velocity_bc is not None else (np.zeros(shape, bool), np.zeros(shape))

@@ -1,0 +1,161 @@
+"""The XFEM/PD coupled model (paper §4; REFERENCE.md §0, §6)."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from runs import case_run
+
+import jaxpd
+from jaxpd.coupling import build_coupled_model
+from jaxpd.io import REGIONS
+from jaxpd.observe import mirror_asymmetry
+
+DX = 1e-3
+
+
+def _strip(nx, ny, interface_x, **kw):
+    mat = jaxpd.duran50()
+    lattice = jaxpd.Lattice(nx=nx, ny=ny, dx=DX, thickness=1e-3)
+    model, history = build_coupled_model(lattice, mat, 4 * DX, interface_x, dtype=jnp.float64, **kw)
+    return mat, lattice, model, history
+
+
+@pytest.mark.parametrize("case, pd_nodes, xfe_nodes, cut", [(1, 2160, 1840, 47), (2, 8640, 7360, 93),
+                                                             (3, 34560, 29440, 185)])
+def test_node_counts_match_paper_table3(case, pd_nodes, xfe_nodes, cut):
+    sim = jaxpd.branching(case, model="coupled", t_end=1e-7)
+    model = sim.model
+    assert (model.n_pd_nodes, model.n_xfe_nodes) == (pd_nodes, xfe_nodes)
+    assert abs(model.n_cut_elements - cut) <= 1  # REFERENCE F2: the layout gives one fewer
+    assert model.enrichment.capacity == 2 * (model.n_cut_elements + 1)  # 2 rows per cut-element column + 2
+    assert not bool(model.enrichment.overflow)
+    region = model.region()
+    m = 4
+    assert np.all(region[:, model.n_xfe - 1] == REGIONS["coupling_xfe"])
+    assert np.all(region[:, model.n_xfe : model.n_xfe + m] == REGIONS["coupling_pd"])
+
+
+def test_kalthoff_winkler_counts():
+    model = jaxpd.kalthoff_winkler(t_end=1e-7).model
+    assert (model.n_pd_nodes, model.n_xfe_nodes, model.n_cut_elements) == (45600, 34400, 172)
+
+
+def test_crack_tip_in_xfe_region_is_refused():
+    lattice = jaxpd.Lattice(nx=60, ny=20, dx=DX, thickness=1e-3)
+    with pytest.raises(ValueError, match="lies inside the XFE region"):
+        build_coupled_model(lattice, jaxpd.duran50(), 4 * DX, 40e-3, cracks=(jaxpd.Segment((0, 10e-3), (20e-3, 10e-3)),))
+
+
+@pytest.mark.parametrize("strain", [(1e-3, 0.0, 0.0), (0.0, 1e-3, 0.0), (2e-4, -5e-4, 7e-4)])
+def test_uniform_strain_gives_no_ghost_forces(strain, x64):
+    """A linear field exx x + eyy y + gxy y: zero force on every node more than δ from the plate edges."""
+    mat, lattice, model, history = _strip(60, 24, 30e-3)
+    exx, eyy, gxy = strain
+    x, y = lattice.coordinates()
+    u = np.stack([exx * x + gxy * y, eyy * y])
+    dofs = (*model.split(jnp.asarray(u)), jnp.zeros((model.enrichment.capacity, 2)))
+    forces, _ = model.internal_force(dofs, history)
+    f = np.asarray(model.grid_displacement(forces[:2]))
+    inner = lattice.box(4 * DX + 1e-9, lattice.length - 4 * DX - 1e-9, 4 * DX + 1e-9, lattice.height - 4 * DX - 1e-9)
+    scale = float(jnp.max(model.pd.bonds.stiffness)) * max(map(abs, strain)) * 48  # sum of bond forces (N)
+    assert np.max(np.abs(f[:, inner])) < 1e-12 * scale
+    assert np.max(np.abs(f)) > 1e-3 * scale  # the edges do carry forces: the check is live
+
+
+def test_pulse_crosses_from_xfe_into_pd_with_small_reflection(x64):
+    """Right-going Gaussian (half-width 10Δx), u_y held at 0: reflected amplitude < 3 %, energy < 5e-4.
+
+    The strip has free top and bottom edges, whose PD surface softening adds to the reflection
+    near them; 48 rows keep the whole-strip figure (3.3e-4) within the bound, the centre rows
+    reflect 1.2e-4 of the energy, as on a periodic strip (REFERENCE.md §6).
+    """
+    nx, ny, interface = 300, 48, 150e-3
+    shape = (2, ny, nx)
+    hold_y = np.zeros(shape, bool)
+    hold_y[1] = True
+    mat, lattice, model, history = _strip(nx, ny, interface, velocity_bc=(hold_y, np.zeros(shape)))
+    x, _ = lattice.coordinates()
+    c = float(jaxpd.longitudinal_speed(mat))
+    width, x0 = 10 * DX, 75e-3
+    g = 1e-6 * np.exp(-(((x - x0) / width) ** 2))
+    u0 = np.stack([g, 0 * g])
+    v0 = np.stack([2 * c * (x - x0) / width**2 * g, 0 * g])
+    state = jaxpd.initial_state(model, history, (*model.split(jnp.asarray(u0)), jnp.zeros((model.enrichment.capacity, 2))))
+    state = jaxpd.State(u=state.u, v=(*model.split(jnp.asarray(v0)), state.v[2]), a=state.a, bonds=state.bonds,
+                        t=state.t, step=state.step, failed_step=state.failed_step)
+    dt = 25e-9
+    mass = np.asarray(model.grid_displacement(model.mass[:2]))
+
+    def kinetic(s, where):
+        v = np.asarray(model.grid_displacement(s.v[:2]))
+        return 0.5 * float(np.sum((mass * v**2)[:, where]))
+
+    xfe = x < interface - 20 * DX  # away from the interface
+    e_incident = 2 * kinetic(state, xfe)  # a travelling wave carries equal kinetic and strain energy
+    amp_incident = np.max(np.abs(u0[0, ny // 2]))
+    n = int(round((interface - x0 + 45 * DX) / (c * dt)))  # the pulse is well past the interface
+    state = jaxpd.advance(model, state, dt, n)
+    u = np.asarray(model.grid_displacement(state.u[:2]))[0, ny // 2]
+    amp_reflected = np.max(np.abs(u[xfe[0]]))
+    e_reflected = 2 * kinetic(state, xfe)
+    assert amp_reflected / amp_incident < 0.03
+    assert e_reflected / e_incident < 5e-4
+    transmitted = np.max(np.abs(u[x[0] > interface + 10 * DX]))
+    assert transmitted > 0.9 * amp_incident  # the pulse did go through
+
+
+def _branch_checks(summary, tips_range):
+    assert 64e-3 <= summary["branch_x_m"] <= 76e-3
+    assert len(summary["tip_x_m"]) == 2
+    assert all(tips_range[0] <= t <= tips_range[1] for t in summary["tip_x_m"])
+
+
+@pytest.mark.parametrize("case", [1, 2, pytest.param(3, marks=pytest.mark.slow)])
+def test_branching_coupled_matches_paper_and_pure_pd(case):
+    coupled = case_run("branching", case, "coupled", "float64")
+    pd = case_run("branching", case, "pd", "float64")
+    s, p = coupled.summary, pd.summary
+    _branch_checks(s, (90e-3, 98e-3))
+    dx = coupled.simulation.config["dx_m"]
+    assert abs(s["branch_x_m"] - p["branch_x_m"]) <= max(2 * dx, 2e-3)
+    for a, b in zip(sorted(s["tip_x_m"]), sorted(p["tip_x_m"])):
+        assert abs(a - b) <= max(3 * dx, 3e-3)
+    assert mirror_asymmetry(coupled.damage[-1]) == 0.0
+    assert s["scheme"] == "explicit" and s["n_xfe_nodes"] > 0
+
+
+@pytest.mark.parametrize("case", [1, 2, pytest.param(3, marks=pytest.mark.slow)])
+def test_soda_lime_coupled_speed(case):
+    s = case_run("crack_speed", case, "coupled").summary
+    speeds = np.array([v for v in s["cracks"][0]["speeds_m_s"] if v is not None])
+    assert np.all(speeds < jaxpd.rayleigh_speed(jaxpd.soda_lime()))
+    if case >= 2:
+        assert 1450 <= s["max_speed_m_s"] <= 2000
+        assert abs(s["branch_x_m"] - 68e-3) <= 5e-3
+
+
+def test_kalthoff_winkler_coupled():
+    result = case_run("kalthoff_winkler", 1, "coupled", "float64")
+    s = result.summary
+    c_r = jaxpd.rayleigh_speed(jaxpd.maraging_steel())
+    for start, angle in zip(s["initiation_time_s"], s["crack_angle_deg"]):
+        assert 17.5e-6 <= start <= 27.5e-6
+        assert 60.0 <= angle <= 75.0
+    assert abs(s["crack_angle_deg"][0] - s["crack_angle_deg"][1]) <= 5.0
+    lower, upper = (np.asarray(c["tips_m"][-1][0]) for c in s["cracks"])
+    assert mirror_asymmetry(result.damage[-1]) == 0.0  # mirror images about y = 100 mm (float64)
+    np.testing.assert_allclose(lower, [upper[0], 200e-3 - upper[1]], rtol=0, atol=1e-12)
+    assert lower[1] < 75e-3 < 125e-3 < upper[1]  # each crack runs away from the impacted strip
+    for crack in s["cracks"]:
+        speeds = np.array([v for v in crack["speeds_m_s"] if v is not None])
+        assert 0 < speeds.max() < c_r
+
+
+def test_explicit_and_implicit_schemes_agree_on_coupled_case1():
+    explicit = case_run("branching", 1, "coupled").summary
+    sim = jaxpd.branching(1, model="coupled", scheme="implicit")
+    implicit = jaxpd.run(sim, progress=False).summary
+    assert implicit["scheme"] == "implicit"
+    assert abs(implicit["branch_x_m"] - explicit["branch_x_m"]) <= 2 * 1e-3
+    assert implicit["krylov_iterations_max"] < 100  # every solve converged
