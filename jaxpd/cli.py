@@ -1,4 +1,4 @@
-"""The ``jaxpd`` command: ``jaxpd run CASE ...``, ``jaxpd info FILE.h5``."""
+"""The ``jaxpd`` command: ``jaxpd run CASE ...``, ``jaxpd run --resume FILE.h5``, ``jaxpd info FILE.h5``."""
 
 from __future__ import annotations
 
@@ -28,13 +28,24 @@ def _positive_float(name):
     return parse
 
 
+def _non_negative_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"--checkpoint-every must be an integer >= 0, got {text!r}")
+    return value
+
+
 def _parser() -> argparse.ArgumentParser:
     from jaxpd.cases import CASES, HORIZONS
 
     p = _Parser(prog="jaxpd", description="XFEM/peridynamics dynamic fracture simulator (SI units).")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     r = sub.add_parser("run", help="run a built-in case and write an HDF5 file")
-    r.add_argument("name", metavar="CASE", choices=sorted(CASES), help=f"one of {', '.join(sorted(CASES))}")
+    r.add_argument("name", metavar="CASE", nargs="?", choices=sorted(CASES),
+                   help=f"one of {', '.join(sorted(CASES))} (none with --resume)")
     r.add_argument("--model", default=None, choices=["pd", "coupled"],
                    help="discretisation (default: pd for the glass plates, coupled for kalthoff_winkler)")
     r.add_argument("--case", type=int, default=1, choices=sorted(HORIZONS),
@@ -53,6 +64,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--allow-unstable", action="store_true", help="accept dt above the stable step")
     r.add_argument("--save-displacement", action="store_true", help="also dump displacement fields")
     r.add_argument("--out", default=None, help="output HDF5 file (default jaxpd_CASE.h5)")
+    r.add_argument("--checkpoint-every", type=_non_negative_int, default=1, metavar="K",
+                   help="save the integrator state for --resume every K dumps (default 1; 0: never)")
+    r.add_argument("--resume", metavar="FILE.h5", default=None,
+                   help="finish the interrupted run in FILE.h5 from its last checkpoint (no CASE or case options)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--json", action="store_true", help="print the summary as JSON")
     i = sub.add_parser("info", help="summarise a jaxpd HDF5 file")
@@ -79,13 +94,33 @@ def _print_summary(summary: dict, as_json: bool) -> None:
             print(f"{key:>16}: {value}")
 
 
+def _resume_conflicts(args) -> list[str]:
+    """The options of ``jaxpd run`` given besides ``--resume`` that it cannot honour."""
+    plain = vars(_parser().parse_args(["run", "--resume", args.resume]))
+    return [("CASE" if key == "name" else "--" + key.replace("_", "-"))
+            for key, value in vars(args).items() if key not in ("quiet", "json") and value != plain[key]]
+
+
 def _run(args) -> int:
     import jax
 
+    from jaxpd.runner import resume, run
+
+    if args.resume is not None:
+        from jaxpd.io import read_config
+
+        conflicts = _resume_conflicts(args)
+        if conflicts:
+            raise ValueError(f"--resume takes the case from the file: drop {', '.join(conflicts)}")
+        out = args.resume
+        if read_config(out)[1].get("dtype") == "float64":
+            jax.config.update("jax_enable_x64", True)
+        return _finish(lambda: resume(out, progress=None if not args.quiet else False), out, args.json)
+    if args.name is None:
+        raise ValueError("give a CASE to run, or --resume FILE.h5")
     if args.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
     from jaxpd.cases import get_case
-    from jaxpd.runner import InstabilityError, SolverError, run
 
     options = dict(case=args.case, dtype=args.dtype, partial_volume=args.partial_volume,
                    allow_unstable=args.allow_unstable, scheme=args.scheme)
@@ -95,13 +130,21 @@ def _run(args) -> int:
             options[key] = value
     sim = get_case(args.name, **options)
     out = args.out or f"jaxpd_{args.name}.h5"
+    return _finish(lambda: run(sim, out, save_displacement=args.save_displacement,
+                               progress=None if not args.quiet else False, checkpoint_every=args.checkpoint_every),
+                   out, args.json)
+
+
+def _finish(execute, out: str, as_json: bool) -> int:
+    """Run ``execute()`` (-> Result) and print its summary; exit 3 on an unstable or unsolved run."""
+    from jaxpd.runner import InstabilityError, SolverError
+
     try:
-        result = run(sim, out, save_displacement=args.save_displacement, progress=None if not args.quiet else False)
+        result = execute()
     except (InstabilityError, SolverError) as err:
         print(f"jaxpd: {err}; dumps before it are in {out}", file=sys.stderr)
         return EXIT_UNSTABLE
-    summary = dict(result.summary, out=out)
-    _print_summary(summary, args.json)
+    _print_summary(dict(result.summary, out=out), as_json)
     return 0
 
 

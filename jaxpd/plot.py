@@ -181,3 +181,120 @@ def summary_figure(data, out=None, rayleigh: float | None = None) -> Figure:
     _draw_path(ax_path, data, histories)
     _draw_speed(ax_speed, data, histories, rayleigh, references=True)
     return _save(fig, out)
+
+
+#: Crack angle (degrees to the notch line) measured by Kalthoff & Winkler, drawn by :func:`kalthoff_winkler_paths`.
+KALTHOFF_WINKLER_ANGLE_DEG = 70.0
+#: The paper's branching-plate targets (m) drawn by :func:`convergence` (REFERENCE.md §2).
+PAPER_BRANCH_X = 71e-3
+PAPER_TIP_X = 94e-3
+
+
+def _crack_angles(data: RunData, histories: list[CrackHistory], angle_length: float) -> list[float]:
+    """Per crack, the angle (degrees) of its first ``angle_length`` of growth: the summary's value when
+    it was measured over the same length, else from the history; NaN before growth."""
+    from jaxpd.runner import ANGLE_LENGTH
+
+    stored = data.summary.get("crack_angle_deg")
+    if isinstance(stored, list) and len(stored) == len(histories) and np.isclose(angle_length, ANGLE_LENGTH):
+        return [float("nan") if a is None else float(a) for a in stored]
+    return [h.angle_deg(angle_length) for h in histories]
+
+
+def _away_sign(data: RunData, k: int) -> float:
+    """+1 if notch ``k`` lies above the mean height of the notch tips (its crack runs towards +y), else −1."""
+    tips_y = [c.end[1] for c in data.cracks]
+    return 1.0 if data.cracks[k].end[1] >= np.mean(tips_y) else -1.0
+
+
+def kalthoff_winkler_paths(data, ax: Axes | None = None, out=None, angle_length: float = 20e-3) -> Figure:
+    """Both crack paths of a Kalthoff–Winkler run over the specimen with its notches (mm).
+
+    Tips of every dump (:func:`jaxpd.observe.crack_history`, coloured by time); from each notch tip
+    the measured direction of the first ``angle_length`` (m) of growth (solid, labelled with its
+    angle to the notch line: the summary's ``crack_angle_deg`` if it was measured over the same
+    length, else :meth:`~jaxpd.observe.CrackHistory.angle_deg`) and the experimental
+    :data:`KALTHOFF_WINKLER_ANGLE_DEG` direction away from the impacted strip (dashed).
+    """
+    data = _load(data)
+    if ax is None:
+        from matplotlib.figure import Figure
+
+        la = data.lattice
+        fig = Figure(figsize=(5.6, float(np.clip(1.4 + 3.2 * la.height / la.length, 3.0, 9.0))), layout="constrained")
+        ax = fig.add_subplot()
+    fig = ax.figure
+    histories = _histories(data)
+    _draw_path(ax, data, histories)
+    angles = _crack_angles(data, histories, angle_length)
+    ref = np.radians(KALTHOFF_WINKLER_ANGLE_DEG)
+    reach = 2 * angle_length
+    for k, (crack, h, angle) in enumerate(zip(data.cracks, histories, angles)):
+        seed = np.asarray(crack.end, float)
+        away = _away_sign(data, k)
+        end = seed + reach * np.array([np.cos(ref), away * np.sin(ref)])
+        ax.plot(np.array([seed[0], end[0]]) * _MM, np.array([seed[1], end[1]]) * _MM, color="tab:gray", ls="--",
+                lw=1.2, label=f"experiment ≈ {KALTHOFF_WINKLER_ANGLE_DEG:.0f}°" if k == 0 else None)
+        if not np.isfinite(angle):
+            ax.annotate(f"crack {k + 1}: no growth", seed * _MM, xytext=(6, 0), textcoords="offset points",
+                        fontsize=8, va="center")
+            continue
+        grown = h.tips[-1][0] - seed
+        side = np.sign(grown[1]) if abs(grown[1]) > 0 else away
+        a = np.radians(angle)
+        end = seed + angle_length * np.array([np.cos(a), side * np.sin(a)])
+        ax.plot(np.array([seed[0], end[0]]) * _MM, np.array([seed[1], end[1]]) * _MM, color="tab:red", lw=1.5,
+                label=f"measured, first {angle_length * _MM:.0f} mm" if k == 0 else None)
+        ax.annotate(f"crack {k + 1}: {angle:.1f}°", end * _MM, xytext=(8, -10 * side), textcoords="offset points",
+                    fontsize=8, color="tab:red", va="center", bbox=dict(facecolor="w", alpha=0.7, lw=0))
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title(f"{data.case}: crack paths")
+    return _save(fig, out)
+
+
+def convergence(datas, labels=None, ax=None, out=None) -> Figure:
+    """δ-convergence of the branching plate from several runs (RunData or HDF5 paths), e.g. cases 1–3.
+
+    Left panel: branch x and the mean x of the final tips (mm) against the horizon δ (mm, from each
+    run's ``config["horizon_m"]``), with the paper's ≈ 71 mm and ≈ 94 mm as reference lines,
+    shaded ± 4 mm (REFERENCE.md §2); right panel: crack speed (m/s, Eq. 40) against time (µs)
+    for each run. ``labels``: one per run (default "δ = … mm"); ``ax``: a pair of Axes (positions,
+    speeds) to draw into.
+    """
+    datas = [_load(d) for d in datas]
+    require(len(datas) > 0, "convergence needs at least one run")
+    horizons = np.array([float(d.config["horizon_m"]) for d in datas])
+    labels = [f"δ = {h * _MM:g} mm" for h in horizons] if labels is None else list(labels)
+    require(len(labels) == len(datas), f"labels must have one entry per run ({len(datas)}), got {len(labels)}")
+    if ax is None:
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(11, 3.8), layout="constrained")
+        ax_x, ax_v = fig.subplots(1, 2)
+    else:
+        ax_x, ax_v = ax
+        fig = ax_x.figure
+    histories = [crack_history(d.times, d.damage, d.lattice, d.cracks[0]) for d in datas]
+    branch_x = np.array([np.nan if h.branch_point is None else h.branch_point[0] for h in histories])
+    tip_x = np.array([h.tips[-1][:, 0].mean() for h in histories])
+    order = np.argsort(horizons)
+    ax_x.plot(horizons[order] * _MM, branch_x[order] * _MM, "o-", color="tab:blue", label="branch x")
+    ax_x.plot(horizons[order] * _MM, tip_x[order] * _MM, "s-", color="tab:orange", label="final tip x (mean)")
+    for h, hist in zip(horizons, histories):
+        ax_x.scatter(np.full(len(hist.tips[-1]), h) * _MM, hist.tips[-1][:, 0] * _MM, color="tab:orange", s=10,
+                     alpha=0.5)
+    for target, color in ((PAPER_BRANCH_X, "tab:blue"), (PAPER_TIP_X, "tab:orange")):
+        ax_x.axhspan((target - 4e-3) * _MM, (target + 4e-3) * _MM, color=color, alpha=0.08, lw=0)
+    ax_x.axhline(PAPER_BRANCH_X * _MM, color="tab:blue", ls="--", lw=1,
+                 label=f"paper: branching ≈ {PAPER_BRANCH_X * _MM:.0f} mm")
+    ax_x.axhline(PAPER_TIP_X * _MM, color="tab:orange", ls="--", lw=1,
+                 label=f"paper: tips ≈ {PAPER_TIP_X * _MM:.0f} mm")
+    ax_x.set(xlabel="horizon δ (mm)", ylabel="x (mm)", title="convergence in δ")
+    ax_x.set_xlim(0, horizons.max() * _MM * 1.15)
+    ax_x.legend(fontsize=7, loc="best")
+    for h, label in zip(histories, labels):
+        ax_v.plot(h.times * _US, h.speeds, "o-", ms=3, label=label)
+    ax_v.set(xlabel="t (µs)", ylabel="crack speed (m/s)", title="crack speed")
+    ax_v.set_ylim(bottom=0)
+    ax_v.legend(fontsize=7, loc="best")
+    return _save(fig, out)

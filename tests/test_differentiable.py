@@ -109,31 +109,34 @@ def test_checkpoint_levels():
 
 @pytest.fixture(scope="module")
 def relaxed64():
-    """Soda-lime case 1, float64, 16 µs, sigmoid breaking: soft mean speed over 6–16 µs, jitted."""
+    """Soda-lime case 1, float64, 16 µs, sigmoid breaking: ``(f, model, history0, theta)`` with
+    ``f(model, history0, theta)`` the soft mean speed over 6–16 µs (model as an argument: fast compile)."""
     previous = jax.config.jax_enable_x64
     jax.config.update("jax_enable_x64", True)
     sim = jaxpd.crack_speed(1, dtype="float64", t_end=16e-6)
     f, model, history0 = speed_function(sim, SigmoidBreaking(tau=0.05), 6e-6, 16e-6)
-    value = jax.jit(lambda theta: f(model, history0, theta))
-    yield value, nominal_theta(sim)
+    yield f, model, history0, nominal_theta(sim)
     jax.config.update("jax_enable_x64", previous)
 
 
 def test_jvp_matches_central_differences(x64, relaxed64):
-    value, theta = relaxed64
-    jvp = jax.jit(lambda theta, e: jax.jvp(value, (theta,), (e,)))
+    f, model, history0, theta = relaxed64
+    value = jax.jit(f)
+    jvp = jax.jit(lambda m, h, p, e: jax.jvp(lambda q: f(m, h, q), (p,), (e,)))
     for i, name in enumerate(("s_c", "E", "load_scale")):
         e = jnp.zeros(3).at[i].set(theta[i])  # d speed / d log(parameter)
-        v0, slope = jvp(theta, e)
+        v0, slope = jvp(model, history0, theta, e)
         h = 1e-5
-        fd = (value(theta + h * e) - value(theta - h * e)) / (2 * h)
+        fd = (value(model, history0, theta + h * e) - value(model, history0, theta - h * e)) / (2 * h)
+        print(f"{name}: jvp {float(slope):.6g}, fd {float(fd):.6g}, rel {abs(float(slope - fd) / float(fd)):.1e}")
         assert 1000 < float(v0) < 3000
-        assert abs(float(slope)) > 1.0, name
+        assert abs(float(slope)) > 100.0, name  # m/s per unit log parameter
         assert abs(float(slope - fd)) <= 1e-3 * abs(float(fd)), (name, float(slope), float(fd))
 
 
 def test_forward_and_reverse_mode_agree(x64, relaxed64):
-    value, theta = relaxed64
-    grad = jax.jit(jax.grad(value))(theta)
-    jac = jax.jit(jax.jacfwd(value))(theta)
+    f, model, history0, theta = relaxed64
+    grad = jax.jit(jax.grad(f, argnums=2))(model, history0, theta)
+    jac = jax.jit(jax.jacfwd(f, argnums=2))(model, history0, theta)
+    print("reverse vs forward, relative:", np.abs((grad - jac) / jac))
     np.testing.assert_allclose(grad * theta, jac * theta, rtol=1e-6)

@@ -110,3 +110,88 @@ def test_no_dumps(tmp_path):
 def test_lazy_matplotlib():
     code = "import sys, jaxpd, jaxpd.plot; assert 'matplotlib' not in sys.modules"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+@pytest.fixture(scope="module")
+def kw_file(tmp_path_factory):
+    """A short Kalthoff–Winkler run (coupled): both cracks have just initiated at 30 µs."""
+    out = tmp_path_factory.mktemp("kw") / "kw.h5"
+    jaxpd.run(jaxpd.kalthoff_winkler(t_end=30e-6), out, progress=False)
+    return out
+
+
+def test_kalthoff_winkler_paths(kw_file, tmp_path):
+    data = jaxpd.read(kw_file)
+    histories = [jaxpd.crack_history(data.times, data.damage, data.lattice, c) for c in data.cracks]
+    fig = plot.kalthoff_winkler_paths(kw_file, out=tmp_path / "kw.png")
+    _png(tmp_path / "kw.png")
+    dots = _artists(fig, PathCollection)
+    assert len(dots) == 2
+    for d, h in zip(dots, histories):
+        np.testing.assert_allclose(d.get_offsets(), np.concatenate(h.tips) * 1e3)
+    notches = [ln.get_xydata() for ln in fig.axes[0].lines if ln.get_color() == "k" and ln.get_linewidth() == 2]
+    np.testing.assert_allclose(notches, [[[0, 75], [50, 75]], [[0, 125], [50, 125]]])
+    # experiment: 70° from each notch tip, away from the impacted strip (down from the lower notch, up from the upper)
+    ref = [ln.get_xydata() for ln in fig.axes[0].lines if ln.get_linestyle() == "--"]
+    assert len(ref) == 2
+    for seg, y0, sign in zip(ref, (75, 125), (-1, 1)):
+        np.testing.assert_allclose(seg[0], [50, y0])
+        d = seg[1] - seg[0]
+        np.testing.assert_allclose(np.degrees(np.arctan2(sign * d[1], d[0])), 70.0)
+    # measured angles: the summary's (20 mm), drawn as lines at that angle and written as text
+    angles = data.summary["crack_angle_deg"]
+    assert all(a is not None and 0 < a < 90 for a in angles)
+    texts = sorted(t.get_text() for t in fig.axes[0].texts)
+    assert texts == [f"crack {k + 1}: {a:.1f}°" for k, a in enumerate(angles)]
+    measured = [ln.get_xydata() for ln in fig.axes[0].lines if ln.get_color() == "tab:red"]
+    for seg, a, sign in zip(measured, angles, (-1, 1)):
+        d = seg[1] - seg[0]
+        np.testing.assert_allclose(np.hypot(*d), 20.0)
+        np.testing.assert_allclose(np.degrees(np.arctan2(sign * d[1], d[0])), a, rtol=1e-6)
+    # another length: measured from the histories
+    fig = plot.kalthoff_winkler_paths(data, angle_length=5e-3)
+    texts = sorted(t.get_text() for t in fig.axes[0].texts)
+    assert texts == [f"crack {k + 1}: {h.angle_deg(5e-3):.1f}°" for k, h in enumerate(histories)]
+
+
+def test_kalthoff_winkler_paths_no_growth(coupled_file):
+    """A crack that has not grown is marked as such, with no measured line."""
+    data = jaxpd.read(coupled_file)
+    data.damage[:] = 0.0
+    fig = plot.kalthoff_winkler_paths(data)
+    assert [t.get_text() for t in fig.axes[0].texts] == ["crack 1: no growth"]
+    assert not [ln for ln in fig.axes[0].lines if ln.get_color() == "tab:red"]
+
+
+@pytest.fixture(scope="module")
+def convergence_files(tmp_path_factory):
+    """Case 1 to 46 µs (branched) and case 2 to 20 µs (not yet branched)."""
+    root = tmp_path_factory.mktemp("conv")
+    jaxpd.run(jaxpd.branching(1), root / "b1.h5", progress=False)
+    jaxpd.run(jaxpd.branching(2, t_end=20e-6), root / "b2.h5", progress=False)
+    return root / "b1.h5", root / "b2.h5"
+
+
+def test_convergence(convergence_files, tmp_path):
+    datas = [jaxpd.read(p) for p in convergence_files]
+    histories = [jaxpd.crack_history(d.times, d.damage, d.lattice, d.cracks[0]) for d in datas]
+    assert histories[0].branch_point is not None and histories[1].branch_point is None
+    fig = plot.convergence(convergence_files, out=tmp_path / "c.png")
+    _png(tmp_path / "c.png")
+    ax_x, ax_v = [ax for ax in fig.axes if ax.get_label() != "<colorbar>"]
+    lines = {ln.get_label(): ln for ln in ax_x.lines}
+    np.testing.assert_allclose(lines["branch x"].get_xdata(), [2, 4])  # sorted by δ (mm)
+    np.testing.assert_allclose(lines["branch x"].get_ydata(), [np.nan, histories[0].branch_point[0] * 1e3])
+    np.testing.assert_allclose(lines["final tip x (mean)"].get_ydata(),
+                               [histories[1].tips[-1][:, 0].mean() * 1e3, histories[0].tips[-1][:, 0].mean() * 1e3])
+    assert float(lines["paper: branching ≈ 71 mm"].get_ydata()[0]) == 71.0
+    assert float(lines["paper: tips ≈ 94 mm"].get_ydata()[0]) == 94.0
+    speeds = {ln.get_label(): ln for ln in ax_v.lines}
+    assert list(speeds) == ["δ = 4 mm", "δ = 2 mm"]
+    for h, ln in zip(histories, speeds.values()):
+        np.testing.assert_allclose(ln.get_xdata(), h.times * 1e6)
+        np.testing.assert_allclose(ln.get_ydata(), h.speeds)
+    fig = plot.convergence(datas, labels=["coarse", "fine"])
+    assert [ln.get_label() for ln in fig.axes[1].lines] == ["coarse", "fine"]
+    with pytest.raises(ValueError, match="labels"):
+        plot.convergence(datas, labels=["one"])
