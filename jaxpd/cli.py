@@ -17,7 +17,7 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"jaxpd: error: {message}\n")
 
 
-def _positive_float(name):
+def _number(name):
     def parse(text):
         try:
             value = float(text)
@@ -50,13 +50,13 @@ def _parser() -> argparse.ArgumentParser:
                    help="discretisation (default: pd for the glass plates, coupled for kalthoff_winkler)")
     r.add_argument("--case", type=int, default=1, choices=sorted(HORIZONS),
                    help="paper case: delta = 4/2/1 mm (glass plates; kalthoff_winkler has case 1 only)")
-    r.add_argument("--dx", type=_positive_float("--dx"), help="lattice spacing (m), default horizon/4")
-    r.add_argument("--horizon", type=_positive_float("--horizon"), help="PD horizon delta (m)")
-    r.add_argument("--load", type=_positive_float("--load"),
+    r.add_argument("--dx", type=_number("--dx"), help="lattice spacing (m), default horizon/4")
+    r.add_argument("--horizon", type=_number("--horizon"), help="PD horizon delta (m)")
+    r.add_argument("--load", type=_number("--load"),
                    help="edge traction (Pa); impact velocity (m/s) for kalthoff_winkler")
-    r.add_argument("--t-end", type=_positive_float("--t-end"), help="simulated time (s)")
-    r.add_argument("--dt", type=_positive_float("--dt"), help="time step (s)")
-    r.add_argument("--dump-interval", type=_positive_float("--dump-interval"), help="time between dumps (s)")
+    r.add_argument("--t-end", type=_number("--t-end"), help="simulated time (s)")
+    r.add_argument("--dt", type=_number("--dt"), help="time step (s)")
+    r.add_argument("--dump-interval", type=_number("--dump-interval"), help="time between dumps (s)")
     r.add_argument("--partial-volume", choices=["full", "linear", "exact"], default="full")
     r.add_argument("--dtype", choices=["float32", "float64"], default="float32")
     r.add_argument("--scheme", choices=["explicit", "implicit"], default="explicit",
@@ -73,6 +73,22 @@ def _parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="summarise a jaxpd HDF5 file")
     i.add_argument("file", metavar="FILE.h5")
     i.add_argument("--json", action="store_true", help="print the summary as JSON")
+    c = sub.add_parser("calibrate", help="fit s_c or G_c of a case to a measured crack speed")
+    c.add_argument("name", metavar="CASE", choices=sorted(CASES), help=f"one of {', '.join(sorted(CASES))}")
+    c.add_argument("--case", type=int, default=1, choices=sorted(HORIZONS))
+    c.add_argument("--parameter", choices=["s_c", "G_c"], default="G_c")
+    c.add_argument("--start", type=_number("--start"), help="initial value (default: the case's own)")
+    target = c.add_mutually_exclusive_group(required=True)
+    target.add_argument("--mean-speed", type=_number("--mean-speed"),
+                        help="target mean crack speed (m/s) over --window")
+    target.add_argument("--history", metavar="FILE.csv",
+                        help="target speed history: CSV columns time_s,speed_m_s at the case's dump times")
+    c.add_argument("--window", type=_number("--window"), nargs=2, default=[10e-6, 30e-6],
+                   metavar=("T0", "T1"), help="time window (s) of --mean-speed (default 10e-6 30e-6)")
+    c.add_argument("--steps", type=int, default=40, help="optimiser steps at most (default 40)")
+    c.add_argument("--learning-rate", type=_number("--learning-rate"), default=0.05)
+    c.add_argument("--t-end", type=_number("--t-end"), help="simulated time (s)")
+    c.add_argument("--json", action="store_true", help="print the result as JSON")
     f = sub.add_parser("plot", help="draw damage map, crack path and crack speed of a jaxpd HDF5 file")
     f.add_argument("file", metavar="FILE.h5")
     f.add_argument("--kind", choices=["summary", "damage", "path", "speed"], default="summary")
@@ -162,6 +178,30 @@ def _info(args) -> int:
     return 0
 
 
+def _calibrate(args) -> int:
+    import numpy as np
+
+    from jaxpd.calibrate import MeanSpeed, SpeedHistory, calibrate
+    from jaxpd.cases import get_case
+
+    options = dict(case=args.case) | ({"t_end": args.t_end} if args.t_end else {})
+    sim = get_case(args.name, **options)
+    if args.mean_speed is not None:
+        target = MeanSpeed(args.mean_speed, *args.window)
+    else:
+        try:
+            table = np.loadtxt(args.history, delimiter=",", skiprows=1, ndmin=2)
+        except OSError as err:
+            raise ValueError(f"--history file {args.history} cannot be read ({err.strerror})") from None
+        target = SpeedHistory(times=table[:, 0], speeds=table[:, 1])
+    material = sim.model.material
+    start = args.start or float(material.G_c if args.parameter == "G_c" else sim.model.pd.s_c)
+    result = calibrate(sim, target, parameter=args.parameter, start=start, steps=args.steps,
+                       learning_rate=args.learning_rate)
+    _print_summary(result.summary(), args.json)
+    return 0
+
+
 def _plot(args) -> int:
     from pathlib import Path
 
@@ -189,7 +229,7 @@ def _xdmf(args) -> int:
     return 0
 
 
-COMMANDS = {"run": _run, "info": _info, "plot": _plot, "xdmf": _xdmf}
+COMMANDS = {"run": _run, "info": _info, "calibrate": _calibrate, "plot": _plot, "xdmf": _xdmf}
 
 
 def main(argv=None) -> int:

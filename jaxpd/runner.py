@@ -125,7 +125,7 @@ def run(sim: Simulation, out=None, *, save_displacement: bool = False, progress:
     save the full integrator state to ``out`` after every that many dumps (and after the first
     and last), so that :func:`resume` can finish an interrupted run; 0: never. The default, every
     dump, costs one write of the state (u, v, a and the bond history: ~30 MB at 400,000 nodes in
-    float64) per dump interval, small next to the interval's steps. Raises
+    float64; ~20 ms) per dump interval, small next to the interval's steps. Raises
     :class:`InstabilityError` if the state stops being finite; the file keeps every dump before
     that.
     """
@@ -215,7 +215,8 @@ def _loop(sim: Simulation, state: State, writer, dumps, *, checkpoint_every, wal
         broken.append(int(round(float(n_broken))))
         if writer is None:
             return
-        writer.append(t, int(s.step), broken[-1], damage, np.asarray(model.grid_displacement(s.u)) if save_displacement else None)
+        displacement = np.asarray(model.grid_displacement(s.u)) if save_displacement else None
+        writer.append(t, int(s.step), broken[-1], damage, displacement)
         k = len(times) - 1
         if checkpoint_every and (k % checkpoint_every == 0 or int(s.step) == sim.n_steps):
             writer.checkpoint([np.asarray(leaf) for leaf in jax.tree.leaves(s)], paths, n_dumps=len(times),

@@ -93,3 +93,13 @@ def test_instability_stops_the_run_and_keeps_earlier_dumps(tmp_path):
     proc = _cli("run", "branching", "--dt", "1.2e-6", "--t-end", "400e-6", "--dump-interval", "12e-6",
                 "--allow-unstable", "--quiet", "--out", str(tmp_path / "u2.h5"))
     assert proc.returncode == 3 and "unstable" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_calibrate_command(tmp_path):
+    proc = _cli("calibrate", "crack_speed", "--mean-speed", "1580", "--window", "6e-6", "16e-6", "--t-end", "16e-6",
+                "--steps", "2", "--json")
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert result["parameter"] == "G_c" and result["n_steps"] == 2 and result["value"] > 0
+    bad = _cli("calibrate", "crack_speed", "--history", str(tmp_path / "missing.csv"))
+    assert bad.returncode == 2 and "--history file" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
