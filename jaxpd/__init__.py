@@ -47,6 +47,7 @@ from jaxpd.observe import crack_state as crack_state
 from jaxpd.pd import PDForce as PDForce
 from jaxpd.runner import InstabilityError as InstabilityError
 from jaxpd.runner import Result as Result
+from jaxpd.runner import resume as resume
 from jaxpd.runner import run as run
 from jaxpd.simulation import Simulation as Simulation
 from jaxpd.simulation import make_simulation as make_simulation

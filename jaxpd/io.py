@@ -28,7 +28,9 @@ file that ends at its last flush. A checkpoint never allocates: both slots are c
 the first state) once, then each new state overwrites the *other* slot in place (raw data only,
 no HDF5 metadata changes), is flushed, and only then does ``current`` (one byte) switch to it
 and get flushed; a kill at any point leaves ``current`` naming a complete state. Dumps written
-after the latest checkpoint are dropped on restart (:meth:`DumpWriter.reopen`).
+after the latest checkpoint are dropped on restart (:meth:`DumpWriter.reopen`). HDF5 has no
+journal: a kill inside the flush of a dump (metadata of the grown datasets, milliseconds per
+dump) is the one window this layout cannot protect.
 
 Reading a file that is being written. HDF5 locks files it opens (a writer excludes readers and
 the reader's open fails with "unable to lock file"); the readers here open with
@@ -98,10 +100,16 @@ class DumpWriter:
 
     @classmethod
     def reopen(cls, path, n_dumps: int) -> DumpWriter:
-        """Reopen the jaxpd file ``path`` to append to it, keeping only its first ``n_dumps`` dumps."""
+        """Reopen the jaxpd file ``path`` to append to it, keeping only its first ``n_dumps`` dumps.
+
+        Raises ValueError if it cannot be opened for writing (e.g. its run is still going: locked).
+        """
         self = cls.__new__(cls)
         self.path = str(path)
-        self.file = h5py.File(self.path, "r+")
+        try:
+            self.file = h5py.File(self.path, "r+")
+        except OSError as err:
+            raise ValueError(f"file {path!s} cannot be opened for writing (is its run still going?): {err}") from None
         d = self.file["dumps"]
         for name in _DUMPS:
             if name in d:
