@@ -37,13 +37,14 @@ from jaxpd.materials import Material, critical_stretch, micromodulus
 from jaxpd.pd import PDForce
 from jaxpd.xfem.cut import classify
 from jaxpd.xfem.element import q4_stiffness
-from jaxpd.xfem.enrichment import Enrichment, build_enrichment
+from jaxpd.xfem.enrichment import build_enrichment
 from jaxpd.xfem.enrichment import internal_force as xfe_force
-from jaxpd.xfem.mass import inverse_mass, lumped_mass
+from jaxpd.xfem.mass import lumped_mass
+from jaxpd.xfem.model import LumpedModel
 from jaxpd.xfem.stability import critical_time_step
 
 
-class CoupledModel(eqx.Module):
+class CoupledModel(LumpedModel):
     """XFEM far field + PD near field.
 
     Dofs: ``(left (2, ny, pd_start), right (2, ny, nx − pd_start), a (capacity, 2))`` (m): the grid
@@ -61,27 +62,10 @@ class CoupledModel(eqx.Module):
       power-iteration estimate of 2/sqrt(λ_max(M⁻¹K)) of the coupled operator.
     """
 
-    lattice: Lattice = eqx.field(static=True)
-    material: Material
     n_xfe: int = eqx.field(static=True)
     pd_start: int = eqx.field(static=True)
     pd: PDForce
-    element_stiffness: jnp.ndarray
-    enrichment: Enrichment
     xfe_rows: jnp.ndarray
-    mass: tuple
-    load: tuple
-    free: tuple
-    velocity: tuple
-    critical_dt: float = eqx.field(static=True)
-
-    @property
-    def dtype(self):
-        return self.element_stiffness.dtype
-
-    @property
-    def inverse_mass(self) -> tuple:
-        return jax.tree.map(inverse_mass, self.mass)
 
     @property
     def n_bonds(self) -> int:
@@ -142,8 +126,6 @@ class CoupledModel(eqx.Module):
         """A ``(2, ny, nx)`` grid field as the ``(left, right)`` dof blocks."""
         return grid[:, :, : self.pd_start], grid[:, :, self.pd_start :]
 
-    def stable_dt(self) -> float:
-        return self.critical_dt
 
 
 def _window(lattice: Lattice, start: int, stop: int) -> Lattice:

@@ -22,16 +22,14 @@ from jaxpd.xfem.mass import inverse_mass, lumped_mass
 from jaxpd.xfem.stability import critical_time_step
 
 
-class XFEMModel(eqx.Module):
-    """Q4 XFEM on the lattice, explicit dynamics with lumped masses (paper §3, Eq. 21).
-
-    **Fields** (each dof field is a pair ``(standard (2, ny, nx), enriched (capacity, 2))``)
+class LumpedModel(eqx.Module):
+    """Fields and properties shared by the models whose dofs include XFE blocks (lumped masses).
 
     - ``lattice`` (static), ``material``.
     - ``element_stiffness``: ``(8, 8)`` standard Q4 stiffness (N/m); ``enrichment``: the enriched blocks.
     - ``mass`` (kg), ``load`` (N, constant from t = 0), ``free`` (1 free, 0 prescribed velocity),
-      ``velocity`` (m/s, prescribed values).
-    - ``critical_dt``: static, the central-difference limit 2/sqrt(λ_max(M⁻¹K)) by power iteration (s).
+      ``velocity`` (m/s, prescribed values): pytrees shaped like the dofs.
+    - ``critical_dt``: static, the stable step (s).
     """
 
     lattice: Lattice = eqx.field(static=True)
@@ -50,7 +48,20 @@ class XFEMModel(eqx.Module):
 
     @property
     def inverse_mass(self) -> tuple:
+        """1/m per dof (1/kg), 0 for massless (padded) dofs."""
         return jax.tree.map(inverse_mass, self.mass)
+
+    def stable_dt(self) -> float:
+        return self.critical_dt
+
+
+class XFEMModel(LumpedModel):
+    """Q4 XFEM on the lattice, explicit dynamics with lumped masses (paper §3, Eq. 21).
+
+    Dofs are ``(standard (2, ny, nx), enriched (capacity, 2))``; ``critical_dt`` is the
+    central-difference limit 2/sqrt(λ_max(M⁻¹K)) by power iteration (s). Fields: see
+    :class:`LumpedModel`.
+    """
 
     @property
     def n_bonds(self) -> int:
@@ -91,9 +102,6 @@ class XFEMModel(eqx.Module):
         """Standard nodal displacements ``(2, ny, nx)`` (m): exactly the displacement at the nodes,
         since the shifted enrichment vanishes there."""
         return dofs[0]
-
-    def stable_dt(self) -> float:
-        return self.critical_dt
 
 
 def build_xfem_model(
