@@ -104,10 +104,10 @@ def _print_summary(summary: dict, as_json: bool) -> None:
     if as_json:
         print(json.dumps({k: v for k, v in summary.items() if k != "cracks"} | {"cracks": summary.get("cracks", [])}))
         return
-    skip = {"cracks"}
-    for key, value in summary.items():
-        if key not in skip:
-            print(f"{key:>16}: {value}")
+    rows = {key: value for key, value in summary.items() if key != "cracks"}
+    width = max(map(len, rows), default=0)
+    for key, value in rows.items():
+        print(f"{key:>{width}}: {value}")
 
 
 def _resume_conflicts(args) -> list[str]:
