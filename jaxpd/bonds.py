@@ -127,6 +127,14 @@ class BondFamily(eqx.Module):
         e = self.unit[n]
         return (e[0] * (uj[0] - uk[0]) + e[1] * (uj[1] - uk[1])) / self.length[n]
 
+    def stable_dt(self, nodal_mass: float) -> float:
+        """Silling–Askari stable step sqrt(2 m / Σ_j k_j/|ξ_j|) over the full family (s), host float.
+
+        ``nodal_mass``: ρV of a node (kg); the sum runs over both ends' offsets.
+        """
+        spring = 2.0 * float(jnp.sum(self.stiffness / self.length))
+        return float(np.sqrt(2.0 * nodal_mass / spring))
+
     def n_family(self) -> jnp.ndarray:
         """Number of family bonds of every node, ``(ny, nx)``."""
         return self.count(self.family)

@@ -206,7 +206,7 @@ def build_coupled_model(
         critical_dt=0.0,
     )
     history = rule.initial(intact, dtype)
-    pd_dt = math.sqrt(2.0 * float(material.rho) * lattice.volume / (2.0 * float(jnp.sum(family.stiffness / family.length))))
+    pd_dt = family.stable_dt(float(material.rho) * lattice.volume)
     key_u, key_a = jax.random.split(jax.random.PRNGKey(0))
     x0 = blocks(np.asarray(jax.random.normal(key_u, shape, dtype)), jax.random.normal(key_a, zeros_a.shape, dtype))
     power_dt = float(jax.jit(lambda x, mdl: critical_time_step(lambda d: mdl.stiffness(d, history), mdl.mass, x,

@@ -91,10 +91,8 @@ class Model(eqx.Module):
         return self.pd.energy(u, history)
 
     def stable_dt(self) -> float:
-        """Silling–Askari stable step sqrt(2 m / Σ_j k_j/|ξ_j|) over the full family (s), host float."""
-        b = self.pd.bonds
-        spring = 2.0 * float(jnp.sum(b.stiffness / b.length))
-        return float(np.sqrt(2.0 * float(jnp.min(self.mass)) / spring))
+        """Silling–Askari stable step of the bonds (s), host float (:meth:`BondFamily.stable_dt`)."""
+        return self.pd.bonds.stable_dt(float(jnp.min(self.mass)))
 
 
 def traction_load(lattice: Lattice, side: str, traction: float, component: int | None = None) -> np.ndarray:

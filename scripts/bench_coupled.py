@@ -13,8 +13,9 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import subprocess
 import sys
+
+from _bench import measure
 
 WORKER = r"""
 import json, resource, sys, time
@@ -40,12 +41,6 @@ print(json.dumps(dict(build_s=t_build, compile_s=t_compile, run_s=t_run, wall_s=
 """
 
 
-def measure(model: str, dtype: str, case: int, steps: int) -> dict:
-    out = subprocess.run([sys.executable, "-c", WORKER, model, dtype, str(case), str(steps)], check=True,
-                         capture_output=True, text=True).stdout
-    return json.loads(out.strip().splitlines()[-1])
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--case", type=int, default=3, choices=[1, 2, 3])
@@ -56,7 +51,7 @@ def main() -> None:
     runs = {"pd": [], "coupled": []}
     for _ in range(args.repeats):
         for model in runs:
-            runs[model].append(measure(model, args.dtype, args.case, args.steps))
+            runs[model].append(measure(WORKER, model, args.dtype, args.case, args.steps))
             print(json.dumps(dict(model=model, **runs[model][-1])), file=sys.stderr)
 
     def median(model, key):

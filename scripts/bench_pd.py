@@ -13,8 +13,9 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import subprocess
 import sys
+
+from _bench import measure
 
 WORKER = r"""
 import json, resource, sys, time
@@ -43,12 +44,6 @@ print(json.dumps(dict(dtype=dtype, n_nodes=model.lattice.n_nodes, n_steps=steps,
 """
 
 
-def measure(dtype: str, case: int, steps: int) -> dict:
-    out = subprocess.run([sys.executable, "-c", WORKER, dtype, str(case), str(steps)], check=True,
-                         capture_output=True, text=True).stdout
-    return json.loads(out.strip().splitlines()[-1])
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--case", type=int, default=3, choices=[1, 2, 3])
@@ -58,7 +53,7 @@ def main() -> None:
     args = ap.parse_args()
     rows = []
     for dtype in args.dtypes:
-        runs = [measure(dtype, args.case, args.steps) for _ in range(args.repeats)]
+        runs = [measure(WORKER, dtype, args.case, args.steps) for _ in range(args.repeats)]
         run_s = statistics.median(r["run_s"] for r in runs)
         first = runs[0]
         row = dict(

@@ -1,4 +1,4 @@
-"""Built-in case runs shared by the test modules (each run once per session)."""
+"""Helpers shared by the test modules: built-in case runs (each run once per session), energy drift."""
 
 import functools
 
@@ -14,3 +14,25 @@ def case_run(name: str, case: int, model: str = "pd", dtype: str = "float32") ->
         with jax.enable_x64(True):
             return jaxpd.run(jaxpd.get_case(name, case=case, model=model, dtype=dtype), progress=False)
     return jaxpd.run(jaxpd.get_case(name, case=case, model=model, dtype=dtype), progress=False)
+
+
+def energy_drift(model, state, advance_chunk, n_chunks: int):
+    """``(drift, moved, state)`` over ``n_chunks`` calls of ``advance_chunk(state) -> state``.
+
+    ``drift``: max |E − E0| / E0 of kinetic + elastic energy (no breaking, no load);
+    ``moved``: max kinetic / E0, to show the energy really moves between strain and motion.
+    """
+    import jax.numpy as jnp
+
+    def energy(s):
+        kinetic = 0.5 * float(jnp.sum(model.mass * s.v**2))
+        return kinetic + float(model.elastic_energy(s.u, s.bonds)), kinetic
+
+    e0, _ = energy(state)
+    drift, moved = 0.0, 0.0
+    for _ in range(n_chunks):
+        state = advance_chunk(state)
+        e, kinetic = energy(state)
+        drift = max(drift, abs(e - e0) / e0)
+        moved = max(moved, kinetic / e0)
+    return drift, moved, state

@@ -3,6 +3,7 @@
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from runs import energy_drift
 
 import jaxpd
 
@@ -45,16 +46,6 @@ def test_energy_is_conserved_without_breaking(x64):
     bump = 1e-6 * np.exp(-(((x - 30e-3) ** 2 + (y - 20e-3) ** 2) / (5e-3) ** 2))
     state = jaxpd.initial_state(model, history, np.stack([bump, 0.5 * bump]))
 
-    def energy(s):
-        kinetic = 0.5 * float(jnp.sum(model.mass * s.v**2))
-        return kinetic + float(model.elastic_energy(s.u, s.bonds)), kinetic
-
-    e0, _ = energy(state)
-    drift, moved = 0.0, 0.0
-    for _ in range(20):  # 2000 steps
-        state = jaxpd.advance(model, state, dt, 100)
-        e, kinetic = energy(state)
-        drift = max(drift, abs(e - e0) / e0)
-        moved = max(moved, kinetic / e0)
+    drift, moved, _ = energy_drift(model, state, lambda s: jaxpd.advance(model, s, dt, 100), 20)  # 2000 steps
     assert moved > 0.3  # the energy really moves between strain and motion
     assert drift < 5e-3

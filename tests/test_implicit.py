@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from runs import energy_drift
 
 import jaxpd
 from jaxpd.implicit import ImplicitNewmark, advance_implicit, bicgstab, implicit_newmark_step
@@ -122,17 +123,7 @@ def test_energy_is_conserved_without_breaking(x64):
     lattice, model, history = _strip(30, 20, s_c=1e6)  # no breaking
     state = _bump_state(lattice, model, history)
 
-    def energy(s):
-        kinetic = 0.5 * float(jnp.sum(model.mass * s.v**2))
-        return kinetic + float(model.elastic_energy(s.u, s.bonds)), kinetic
-
-    e0, _ = energy(state)
-    drift, moved = 0.0, 0.0
-    for _ in range(10):  # 1000 steps
-        state, _, _ = advance_implicit(model, state, DT, 100)
-        e, kinetic = energy(state)
-        drift = max(drift, abs(e - e0) / e0)
-        moved = max(moved, kinetic / e0)
+    drift, moved, state = energy_drift(model, state, lambda s: advance_implicit(model, s, DT, 100)[0], 10)  # 1000 steps
     print(f"energy drift over 1000 implicit steps: {drift:.2e}")
     assert int(model.n_broken(state.bonds)) == 0
     assert moved > 0.3
