@@ -24,7 +24,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from jaxpd.integrate import State, all_finite
+from jaxpd.integrate import State, healthy
 from jaxpd.integrate import tree_apply as _map
 
 
@@ -128,7 +128,7 @@ def implicit_newmark_step(model, state: State, dt, scheme: ImplicitNewmark = Imp
     - The bond history is then updated once at δ_{t+Δt} by ``model.internal_force`` (breaking
       only masks bonds); the acceleration is the Newmark-consistent one above (not
       M⁻¹(F − Kδ) with the new bonds), so newly broken bonds act from the next step on.
-    - ``failed_step`` records the first step whose state is not finite.
+    - ``failed_step`` records the first step that is not :func:`~jaxpd.integrate.healthy`.
 
     Returns ``(state, iterations, residual)``: the new :class:`~jaxpd.integrate.State`, the
     BiCGSTAB iterations (int32; ``== scheme.maxiter`` means not converged) and the true
@@ -157,8 +157,7 @@ def implicit_newmark_step(model, state: State, dt, scheme: ImplicitNewmark = Imp
     vel = _map(lambda v, a0, a1_: v + dt * ((1 - delta) * a0 + delta * a1_), state.v, state.a, acc)
     _, history = model.internal_force(u, history)
     step = state.step + 1
-    healthy = all_finite(u) & all_finite(vel) & all_finite(acc)
-    failed = jnp.where((state.failed_step < 0) & ~healthy, step, state.failed_step)
+    failed = jnp.where((state.failed_step < 0) & ~healthy(model, vel), step, state.failed_step)
     new = State(u=u, v=vel, a=acc, bonds=history, t=state.t + dt, step=step, failed_step=failed)
     return new, iterations, residual
 

@@ -17,7 +17,7 @@ class State(eqx.Module):
       for a PD model, a pytree of dof blocks for others (e.g. XFEM: standard and enriched dofs).
     - ``bonds``: bond history (see :mod:`jaxpd.breaking`).
     - ``t``: time (s); ``step``: steps taken.
-    - ``failed_step``: first step whose state was not finite, −1 while the run is healthy.
+    - ``failed_step``: first step that was not :func:`healthy` (unstable), −1 while the run is healthy.
     """
 
     u: jnp.ndarray
@@ -40,9 +40,16 @@ def _acceleration(model, u, history):
                  model.inverse_mass), history
 
 
-def all_finite(tree) -> jnp.ndarray:
-    """Whether every leaf of ``tree`` is finite (a NaN or inf anywhere makes it False)."""
-    return jnp.all(jnp.stack([jnp.isfinite(jnp.sum(leaf)) for leaf in jax.tree.leaves(tree)]))
+def healthy(model, v) -> jnp.ndarray:
+    """Whether every dof speed of the velocities ``v`` is below the bar wave speed sqrt(E/ρ) (m/s).
+
+    A particle speed v means a strain of about v/c: a stable small-strain run stays far below
+    it, while an unstable one passes it within a few steps, long before its numbers overflow
+    (a NaN or inf fails the test too).
+    """
+    limit = jnp.sqrt(model.material.E / model.material.rho)
+    peak = jnp.max(jnp.stack([jnp.max(jnp.abs(leaf)) for leaf in jax.tree.leaves(v)]))
+    return peak < limit
 
 
 @eqx.filter_jit
@@ -67,8 +74,7 @@ def central_difference_step(model, state: State, dt) -> State:
     a, history = _acceleration(model, u, state.bonds)
     v = tree_apply(lambda v, a0, a1: v + (0.5 * dt) * (a0 + a1), state.v, state.a, a)
     step = state.step + 1
-    healthy = all_finite(a) & all_finite(u)
-    failed = jnp.where((state.failed_step < 0) & ~healthy, step, state.failed_step)
+    failed = jnp.where((state.failed_step < 0) & ~healthy(model, v), step, state.failed_step)
     return State(u=u, v=v, a=a, bonds=history, t=state.t + dt, step=step, failed_step=failed)
 
 

@@ -60,42 +60,51 @@ DAMAGE_DTYPE = np.float32
 _DUMPS = ("time", "step", "n_broken", "damage", "displacement")
 
 
+def create_run(g: h5py.Group, lattice: Lattice, *, case: str, config: dict, region=None,
+                displacement=False) -> None:
+    """Write the layout of one run (see the module docstring) into the group ``g``."""
+    g.attrs.update(format=FORMAT, version=__version__, case=case, config=json.dumps(config))
+    la = g.create_group("lattice")
+    la.attrs.update(nx=lattice.nx, ny=lattice.ny, dx=lattice.dx, thickness=lattice.thickness,
+                    origin=np.asarray(lattice.origin))
+    pts = lattice.points()
+    g["nodes/x"] = pts[:, 0]
+    g["nodes/y"] = pts[:, 1]
+    g["nodes/region"] = np.zeros(lattice.n_nodes, np.int8) if region is None else np.asarray(region, np.int8).ravel()
+    d = g.create_group("dumps")
+    ny, nx = lattice.shape
+    for name, dtype in (("time", "f8"), ("step", "i8"), ("n_broken", "i8")):
+        d.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype)
+    d.create_dataset("damage", shape=(0, ny, nx), maxshape=(None, ny, nx), dtype=DAMAGE_DTYPE, chunks=(1, ny, nx))
+    if displacement:
+        d.create_dataset("displacement", shape=(0, 2, ny, nx), maxshape=(None, 2, ny, nx), dtype="f8",
+                         chunks=(1, 2, ny, nx))
+
+
+def append_dump(g: h5py.Group, time: float, step: int, n_broken: int, damage: np.ndarray, displacement=None) -> None:
+    """Append one dump to the run in group ``g`` (not flushed)."""
+    d = g["dumps"]
+    values = {"time": time, "step": step, "n_broken": n_broken, "damage": damage}
+    if "displacement" in d:
+        values["displacement"] = displacement
+    for name, value in values.items():
+        ds = d[name]
+        ds.resize(ds.shape[0] + 1, axis=0)
+        ds[-1] = value
+
+
 class DumpWriter:
     """Append dumps to a new HDF5 file; every dump is flushed to disk before the next."""
 
     def __init__(self, path, lattice: Lattice, *, case: str, config: dict, region=None, displacement=False):
         self.path = str(path)
         self.file = h5py.File(self.path, "w")
-        f = self.file
-        f.attrs.update(format=FORMAT, version=__version__, case=case, config=json.dumps(config))
-        g = f.create_group("lattice")
-        g.attrs.update(nx=lattice.nx, ny=lattice.ny, dx=lattice.dx, thickness=lattice.thickness,
-                       origin=np.asarray(lattice.origin))
-        pts = lattice.points()
-        f["nodes/x"] = pts[:, 0]
-        f["nodes/y"] = pts[:, 1]
-        f["nodes/region"] = np.zeros(lattice.n_nodes, np.int8) if region is None else np.asarray(region, np.int8).ravel()
-        d = f.create_group("dumps")
-        ny, nx = lattice.shape
-        for name, dtype in (("time", "f8"), ("step", "i8"), ("n_broken", "i8")):
-            d.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype)
-        d.create_dataset("damage", shape=(0, ny, nx), maxshape=(None, ny, nx), dtype=DAMAGE_DTYPE,
-                         chunks=(1, ny, nx))
-        if displacement:
-            d.create_dataset("displacement", shape=(0, 2, ny, nx), maxshape=(None, 2, ny, nx), dtype="f8",
-                             chunks=(1, 2, ny, nx))
-        f.flush()
+        create_run(self.file, lattice, case=case, config=config, region=region, displacement=displacement)
+        self.file.flush()
 
     def append(self, time: float, step: int, n_broken: int, damage: np.ndarray, displacement=None) -> None:
         """Append one dump and flush it."""
-        d = self.file["dumps"]
-        values = {"time": time, "step": step, "n_broken": n_broken, "damage": damage}
-        if "displacement" in d:
-            values["displacement"] = displacement
-        for name, value in values.items():
-            ds = d[name]
-            ds.resize(ds.shape[0] + 1, axis=0)
-            ds[-1] = value
+        append_dump(self.file, time, step, n_broken, damage, displacement)
         self.file.flush()
 
     @classmethod
@@ -180,15 +189,21 @@ class RunData:
         return tuple(Segment(tuple(a), tuple(b)) for a, b in notches)
 
 
-def _open(path) -> h5py.File:
-    """``path`` opened read-only without file locking; ValueError unless it is a jaxpd file."""
+def open_readonly(path) -> h5py.File:
+    """``path`` opened read-only without file locking; ValueError unless it is an HDF5 file."""
     try:
-        f = h5py.File(str(path), "r", locking=False)
+        return h5py.File(str(path), "r", locking=False)
     except (OSError, FileNotFoundError) as err:
         raise ValueError(f"file {path!s} is not a readable HDF5 file ({err.__class__.__name__})") from None
+
+
+def _open(path) -> h5py.File:
+    """``path`` opened read-only without file locking; ValueError unless it is a jaxpd run file."""
+    f = open_readonly(path)
     if f.attrs.get("format") != FORMAT or "dumps" not in f or "lattice" not in f:
+        hint = " (a sweep file: read it with jaxpd.read_sweep)" if f.attrs.get("format") == "jaxpd-sweep" else ""
         f.close()
-        raise ValueError(f"file {path!s} is not a jaxpd output file (no jaxpd format attribute)")
+        raise ValueError(f"file {path!s} is not a jaxpd output file (no jaxpd format attribute){hint}")
     return f
 
 
@@ -235,22 +250,27 @@ def read(path) -> RunData:
     Raises ValueError if it is unreadable or not written by jaxpd.
     """
     with _open(path) as f:
-        la = f["lattice"].attrs
-        lattice = Lattice(nx=int(la["nx"]), ny=int(la["ny"]), dx=float(la["dx"]), thickness=float(la["thickness"]),
-                          origin=tuple(float(v) for v in la["origin"]))
-        d = f["dumps"]
-        n = min(d[name].shape[0] for name in _DUMPS if name in d)
-        return RunData(
-            path=str(path),
-            case=str(f.attrs.get("case", "")),
-            version=str(f.attrs.get("version", "")),
-            config=json.loads(f.attrs.get("config", "{}")),
-            summary=json.loads(f.attrs.get("summary", "{}")),
-            lattice=lattice,
-            region=f["nodes/region"][()].reshape(lattice.shape),
-            times=d["time"][:n],
-            steps=d["step"][:n],
-            n_broken=d["n_broken"][:n],
-            damage=d["damage"][:n],
-            displacement=d["displacement"][:n] if "displacement" in d else None,
-        )
+        return read_run(f, path)
+
+
+def read_run(g: h5py.Group, path) -> RunData:
+    """The run stored in group ``g`` (a file's root, or a sweep member's group) of the file ``path``."""
+    la = g["lattice"].attrs
+    lattice = Lattice(nx=int(la["nx"]), ny=int(la["ny"]), dx=float(la["dx"]), thickness=float(la["thickness"]),
+                      origin=tuple(float(v) for v in la["origin"]))
+    d = g["dumps"]
+    n = min(d[name].shape[0] for name in _DUMPS if name in d)
+    return RunData(
+        path=str(path),
+        case=str(g.attrs.get("case", "")),
+        version=str(g.attrs.get("version", "")),
+        config=json.loads(g.attrs.get("config", "{}")),
+        summary=json.loads(g.attrs.get("summary", "{}")),
+        lattice=lattice,
+        region=g["nodes/region"][()].reshape(lattice.shape),
+        times=d["time"][:n],
+        steps=d["step"][:n],
+        n_broken=d["n_broken"][:n],
+        damage=d["damage"][:n],
+        displacement=d["displacement"][:n] if "displacement" in d else None,
+    )

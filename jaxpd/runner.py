@@ -27,12 +27,12 @@ class SolverError(RuntimeError):
 
 
 class InstabilityError(RuntimeError):
-    """The state became NaN or infinite; ``step`` is the first bad step."""
+    """The run became unstable (see :func:`jaxpd.integrate.healthy`); ``step`` is the first bad step."""
 
     def __init__(self, step: int, dt: float):
         self.step = step
         super().__init__(
-            f"run became unstable (non-finite state) at step {step} (t = {step * dt:.4g} s); "
+            f"run became unstable (a speed reached the bar wave speed sqrt(E/rho)) at step {step} (t = {step * dt:.4g} s); "
             "reduce dt below the stable step"
         )
 

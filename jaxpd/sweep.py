@@ -1,0 +1,323 @@
+"""Sweeps: many simulations run as a few vmapped programs, with per-member status.
+
+:func:`sweep` groups the members into *buckets* of one padded shape (:func:`plan_buckets`), runs
+each bucket as one batched program (:mod:`jaxpd.batch`) sharded over the available devices, and
+returns one unpadded result per member. A member whose state stops being finite is marked failed
+and frozen; the others go on. Pure-PD members of different lattice size or horizon share a bucket
+when padding them to a common capacity (:mod:`jaxpd.padding`) wastes at most ``max_waste`` of the
+bucket's work; other models (coupled, XFEM) share a bucket only with members of identical shapes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from typing import Sequence
+
+import jax
+import numpy as np
+
+from jaxpd import batch, padding
+from jaxpd.checks import require
+from jaxpd.io import DAMAGE_DTYPE
+from jaxpd.observe import CrackHistory
+from jaxpd.runner import summarize
+from jaxpd.simulation import Simulation
+
+
+@dataclasses.dataclass
+class MemberResult:
+    """One member of a sweep.
+
+    - ``label``; ``simulation`` (unpadded); ``status``: ``"ok"`` or ``"failed"``; ``failed_step``:
+      the first unstable step of a failed member (see :func:`jaxpd.integrate.healthy`), else None.
+    - ``times`` ``(n_dumps,)`` (s), ``damage`` ``(n_dumps, ny, nx)`` float32, ``n_broken``: the
+      dumps (a failed member keeps those before its failure); ``cracks``, ``summary``: as
+      :class:`jaxpd.runner.Result`.
+    - ``state``: the final state (the unpadded model's layout); ``bucket``: the index of its bucket;
+      ``wall_s``: the bucket's wall time divided among its members (s).
+    """
+
+    label: str
+    simulation: Simulation
+    status: str
+    failed_step: int | None
+    times: np.ndarray
+    damage: np.ndarray
+    n_broken: np.ndarray
+    cracks: list[CrackHistory]
+    summary: dict
+    state: object
+    bucket: int
+    wall_s: float
+
+
+@dataclasses.dataclass
+class SweepResult:
+    """What :func:`sweep` returns: ``members`` in input order, ``buckets`` (member indices, capacity,
+    group size, wall time (s) each) and the total ``wall_s``."""
+
+    members: list[MemberResult]
+    buckets: list[dict]
+    wall_s: float
+
+    def table(self) -> list[dict]:
+        """One row per member: label, status, branch x, largest tip x at the end (m), maximum
+        speed (m/s), wall time (s) and bucket."""
+        rows = []
+        for m in self.members:
+            s = m.summary
+            tips = s.get("tip_x_m") or []
+            rows.append(dict(label=m.label, status=m.status, branch_x_m=s.get("branch_x_m"),
+                             tip_x_m=max(tips) if tips else None, max_speed_m_s=s.get("max_speed_m_s"),
+                             wall_s=m.wall_s, bucket=m.bucket))
+        return rows
+
+
+def format_table(rows: list[dict]) -> str:
+    """A sweep table as aligned text (mm, m/s, s)."""
+
+    def mm(v):
+        return "-" if v is None else f"{1e3 * v:.1f}"
+
+    lines = [f"{'member':<28} {'status':<7} {'branch x mm':>11} {'tip x mm':>9} {'max v m/s':>9} {'wall s':>7}"]
+    for r in rows:
+        speed = "-" if r["max_speed_m_s"] is None else f"{r['max_speed_m_s']:.0f}"
+        lines.append(f"{r['label']:<28} {r['status']:<7} {mm(r['branch_x_m']):>11} {mm(r['tip_x_m']):>9} "
+                     f"{speed:>9} {r['wall_s']:>7.1f}")
+    return "\n".join(lines)
+
+
+def _kind(sim: Simulation):
+    """Members of one kind may share a bucket: paddable ones by dtype and breaking rule, others by
+    their exact structure."""
+    model = sim.model
+    if padding.paddable(model):
+        return ("pd", str(model.dtype), model.pd.rule)
+    return ("exact", batch.structure((batch.uniform_metadata(model), sim.state)))
+
+
+def _work(capacity: padding.Capacity, n_steps: int) -> int:
+    return capacity.work * n_steps
+
+
+def plan_buckets(sims: Sequence[Simulation], max_waste: float = 0.25) -> list[list[int]]:
+    """Group member indices into buckets of one padded shape.
+
+    Paddable members are taken largest first (work = bond slots × steps); each joins the first
+    bucket of its kind where the bucket's padded work stays within ``(1 + max_waste)`` × the sum of
+    its members' own work, else it starts a bucket. Others share a bucket only with members of the
+    same structure. Buckets are ordered by their first member.
+    """
+    require(max_waste >= 0, f"max_waste must be >= 0, got {max_waste}")
+    kinds = [_kind(s) for s in sims]
+    own = {k: _work(padding.capacity_of(s.model), s.n_steps) if kinds[k][0] == "pd" else 0
+           for k, s in enumerate(sims)}
+    buckets: list[tuple[object, list[int]]] = []
+    for k in sorted(range(len(sims)), key=lambda k: -own[k]):
+        for kind, members in buckets:
+            if kind != kinds[k]:
+                continue
+            if kind[0] == "exact":
+                members.append(k)
+                break
+            trial = members + [k]
+            cap = padding.union(padding.capacity_of(sims[i].model) for i in trial)
+            padded = _work(cap, max(sims[i].n_steps for i in trial)) * len(trial)
+            if padded <= (1 + max_waste) * sum(own[i] for i in trial):
+                members.append(k)
+                break
+        else:
+            buckets.append((kinds[k], [k]))
+    return sorted((sorted(m) for _, m in buckets), key=lambda m: m[0])
+
+
+def _group_size(n_members: int, n_devices: int, batch_size: int | None) -> int:
+    """Members per vmapped group: ``batch_size`` (default all) rounded up to a multiple of the devices."""
+    size = n_members if batch_size is None else min(batch_size, n_members)
+    return n_devices * math.ceil(size / n_devices)
+
+
+class _Bucket:
+    """One bucket's batched arrays and per-member bookkeeping, advanced dump by dump."""
+
+    def __init__(self, sims: list[Simulation], group_size: int, mesh):
+        self.sims = sims
+        self.capacity = None
+        if padding.paddable(sims[0].model):
+            self.capacity = padding.union(padding.capacity_of(s.model) for s in sims)
+            models = [padding.pad_model(s.model, self.capacity) for s in sims]
+            states = [padding.pad_state(s.state, s.model, self.capacity) for s in sims]
+        else:
+            models, states = [s.model for s in sims], [s.state for s in sims]
+        models = [batch.uniform_metadata(m) for m in models]
+        n_slots = group_size * math.ceil(len(sims) / group_size)
+        spare = n_slots - len(sims)  # copies of the first member fill the last group; never reported
+        self.group_size = group_size
+        self.models = batch.shard(batch.stack(models + models[:1] * spare, group_size), mesh)
+        self.states = batch.shard(batch.stack(states + states[:1] * spare, group_size), mesh)
+        self.dts = batch.shard(batch.stack([np.asarray(s.dt, sims[0].model.dtype) for s in sims]
+                                           + [np.asarray(sims[0].dt, sims[0].model.dtype)] * spare, group_size), mesh)
+        self.spare = spare
+        self.mesh = mesh
+        self.done = [0] * len(sims)
+        self.failed: list[int | None] = [None] * len(sims)
+
+    def quotas(self) -> list[int]:
+        """Steps each member takes in the next chunk: up to its next dump, 0 once finished or failed."""
+        return [0 if f is not None else min(s.dump_every, s.n_steps - d)
+                for s, d, f in zip(self.sims, self.done, self.failed)]
+
+    def advance(self, quotas: list[int]) -> None:
+        n_steps = max(quotas)
+        slots = quotas + [quotas[0]] * self.spare
+        masked = any(q != n_steps for q in slots)
+        q = batch.shard(batch.stack([np.int32(v) for v in slots], self.group_size), self.mesh)
+        self.states = batch.advance_batch(self.models, self.states, self.dts, q, n_steps=n_steps, masked=masked)
+        failed = np.asarray(self.states.failed_step).reshape(-1)
+        for k, quota in enumerate(quotas):
+            if quota:
+                self.done[k] += quota
+                if failed[k] >= 0:
+                    self.failed[k] = int(failed[k])
+
+    def observe(self) -> list[tuple[np.ndarray, int]]:
+        """``(damage (ny, nx), n_broken)`` of every member, unpadded."""
+        damage, broken = batch.observe_batch(self.models, self.states)
+        damage = np.asarray(damage).reshape((-1,) + damage.shape[2:])
+        broken = np.asarray(broken).reshape(-1)
+        return [(self._crop(damage[k], s), int(round(float(broken[k])))) for k, s in enumerate(self.sims)]
+
+    def _crop(self, field, sim):
+        return field if self.capacity is None else padding.crop(field, sim.model.lattice.shape)
+
+    def final_state(self, k: int):
+        state = batch.member(self.states, k, self.group_size)
+        if self.capacity is None:
+            return state
+        return padding.unpad_state(state, self.sims[k].model, self.capacity)
+
+
+def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None = None, batch_size: int | None = None,
+          max_waste: float = 0.25, devices=None, progress: bool | None = None, study: dict | None = None) -> SweepResult:
+    """Run ``sims`` as batched programs; one result per member, in order.
+
+    **Arguments**
+
+    - ``sims``: the members (explicit scheme), e.g. from :mod:`jaxpd.studies` or the case functions.
+    - ``out``: HDF5 file (one group per member, see :mod:`jaxpd.sweep_io`), or None.
+    - ``labels``: a name per member (default ``"<case>[k]"``).
+    - ``batch_size``: members vmapped together (bounds the working memory; default: a whole
+      bucket); the groups of a bucket run one after another inside its program (``lax.map``).
+    - ``max_waste``: padding allowed per bucket, as a fraction of its members' own work (≥ 0).
+    - ``devices``: devices to shard the members over (default: all); works unchanged on one.
+    - ``progress``: progress bar (default: when stderr is a terminal); ``study``: description
+      written to ``out``.
+
+    Every member keeps its own time step, step count and dump interval. A member whose state
+    stops being finite is reported ``"failed"`` (with its first bad step) and the others finish.
+    """
+    sims = list(sims)
+    require(len(sims) > 0, "sweep needs at least one member")
+    labels = [f"{s.name}[{k}]" for k, s in enumerate(sims)] if labels is None else list(labels)
+    require(len(labels) == len(sims), f"labels must have one entry per member ({len(sims)}), got {len(labels)}")
+    for k, s in enumerate(sims):
+        require(s.scheme == "explicit", f"sweep members must use the explicit scheme; member {k} uses {s.scheme!r}")
+    require(batch_size is None or (isinstance(batch_size, int) and batch_size >= 1),
+            f"batch_size must be an integer >= 1, got {batch_size!r}")
+    mesh = batch.mesh(devices)
+    writer = _writer(out, sims, labels, study)
+    plan = plan_buckets(sims, max_waste)
+    results: list[MemberResult | None] = [None] * len(sims)
+    bar = _progress(sum(s.n_steps for s in sims), progress)
+    buckets = []
+    start = time.perf_counter()
+    try:
+        for b, members in enumerate(plan):
+            t0 = time.perf_counter()
+            group = _group_size(len(members), mesh.devices.size, batch_size)
+            bucket = _Bucket([sims[k] for k in members], group, mesh)
+            records = _run_bucket(bucket, members, writer, bar)
+            wall = time.perf_counter() - t0
+            cap = bucket.capacity
+            buckets.append(dict(members=members, group_size=group, wall_s=wall,
+                                capacity=None if cap is None else dict(shape=list(cap.shape), n_offsets=len(cap.offsets))))
+            for j, k in enumerate(members):
+                results[k] = _member_result(sims[k], labels[k], bucket, j, records[j], b, wall / len(members))
+                if writer is not None:
+                    writer.finish_member(k, results[k].summary)
+        result = SweepResult(members=results, buckets=buckets, wall_s=time.perf_counter() - start)
+        if writer is not None:
+            writer.finish(result.table())
+    finally:
+        if bar is not None:
+            bar.close()
+        if writer is not None:
+            writer.close()
+    return result
+
+
+def _writer(out, sims, labels, study):
+    if out is None:
+        return None
+    from jaxpd.sweep_io import SweepWriter
+
+    members = [(label, s.model.lattice, s.name, s.config, s.model.region()) for label, s in zip(labels, sims)]
+    return SweepWriter(out, members, study=dict(study or {}, labels=list(labels)))
+
+
+def _progress(total: int, enabled: bool | None):
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="step", file=sys.stderr, leave=False)
+
+
+def _run_bucket(bucket: _Bucket, members: list[int], writer, bar) -> list[list]:
+    """Advance ``bucket`` to its end, dumping each member at its dump steps (and at t = 0)."""
+    records: list[list] = [[] for _ in members]
+
+    def dump(active):
+        for j, (damage, n_broken) in enumerate(bucket.observe()):
+            if not active[j]:
+                continue
+            sim = bucket.sims[j]
+            t = bucket.done[j] * sim.dt
+            damage = np.asarray(damage, DAMAGE_DTYPE)
+            records[j].append((t, damage, n_broken))
+            if writer is not None:
+                writer.append(members[j], t, bucket.done[j], n_broken, damage)
+
+    dump([True] * len(members))
+    while True:
+        quotas = bucket.quotas()
+        if not any(quotas):
+            break
+        bucket.advance(quotas)
+        dump([q > 0 and bucket.failed[j] is None for j, q in enumerate(quotas)])
+        if bar is not None:
+            bar.update(sum(quotas))
+    return records
+
+
+def _member_result(sim: Simulation, label: str, bucket: _Bucket, j: int, records, b: int, wall: float) -> MemberResult:
+    times = np.asarray([r[0] for r in records])
+    damage = np.stack([r[1] for r in records])
+    broken = np.asarray([r[2] for r in records])
+    model = sim.model
+    failed = bucket.failed[j]
+    status = "ok" if failed is None else "failed"
+    extra = {} if failed is None else dict(failed_step=failed, failed_time_s=failed * sim.dt)
+    summary, histories = summarize(
+        times, damage, model.lattice, sim.cracks, case=sim.name, label=label, dtype=sim.dtype, n_steps=sim.n_steps,
+        n_bonds=model.n_bonds, n_pd_nodes=model.n_pd_nodes, n_xfe_nodes=model.n_xfe_nodes,
+        n_cut_elements=model.n_cut_elements, scheme=sim.scheme, wall_s=wall, dt_s=sim.dt, status=status, **extra,
+    )
+    return MemberResult(label=label, simulation=sim, status=status, failed_step=failed, times=times, damage=damage,
+                        n_broken=broken, cracks=histories, summary=summary, state=bucket.final_state(j), bucket=b,
+                        wall_s=wall)

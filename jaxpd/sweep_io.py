@@ -1,0 +1,100 @@
+"""HDF5 output of a sweep: one file, one group per member, each written dump by dump.
+
+Layout::
+
+    /                      attrs: format="jaxpd-sweep", version, study (JSON: what was swept),
+                           table (JSON: one row per member, written at the end)
+    /members/000, /001, …  one run each, laid out as a single-run file's root (see :mod:`jaxpd.io`),
+                           attrs also: label, status ("running", then "ok" or "failed"), summary
+
+Every dump is flushed before the next, so an interrupted sweep keeps every completed dump of
+every member.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import h5py
+import numpy as np
+
+from jaxpd._version import __version__
+from jaxpd.io import RunData, append_dump, create_run, open_readonly, read_run
+
+SWEEP_FORMAT = "jaxpd-sweep"
+
+
+def _member_name(index: int) -> str:
+    return f"members/{index:03d}"
+
+
+class SweepWriter:
+    """Write the members of a sweep into one new HDF5 file.
+
+    ``members``: one ``(label, lattice, case, config, region)`` per member; ``study``: a
+    JSON-serialisable description of the sweep.
+    """
+
+    def __init__(self, path, members, *, study: dict):
+        self.path = str(path)
+        self.file = h5py.File(self.path, "w")
+        self.file.attrs.update(format=SWEEP_FORMAT, version=__version__, study=json.dumps(study))
+        for k, (label, lattice, case, config, region) in enumerate(members):
+            g = self.file.create_group(_member_name(k))
+            create_run(g, lattice, case=case, config=config, region=region)
+            g.attrs.update(label=label, status="running")
+        self.file.flush()
+
+    def append(self, index: int, time: float, step: int, n_broken: int, damage: np.ndarray) -> None:
+        """Append one dump to member ``index`` and flush it."""
+        append_dump(self.file[_member_name(index)], time, step, n_broken, damage)
+        self.file.flush()
+
+    def finish_member(self, index: int, summary: dict) -> None:
+        """Write member ``index``'s summary and final status."""
+        g = self.file[_member_name(index)]
+        g.attrs.update(summary=json.dumps(summary), status=summary["status"])
+        self.file.flush()
+
+    def finish(self, table: list[dict]) -> None:
+        """Write the sweep's table and close the file."""
+        self.file.attrs["table"] = json.dumps(table)
+        self.file.close()
+
+    def close(self) -> None:
+        if self.file.id.valid:
+            self.file.close()
+
+
+@dataclasses.dataclass
+class SweepData:
+    """The contents of a sweep file (see :func:`read_sweep`): ``labels``, ``status`` and ``runs``
+    per member, the ``study`` description and the ``table`` (empty if the sweep did not finish)."""
+
+    path: str
+    version: str
+    study: dict
+    table: list[dict]
+    labels: list[str]
+    status: list[str]
+    runs: list[RunData]
+
+
+def is_sweep_file(path) -> bool:
+    """Whether ``path`` is a jaxpd sweep file (ValueError if it is not a readable HDF5 file)."""
+    with open_readonly(path) as f:
+        return f.attrs.get("format") == SWEEP_FORMAT
+
+
+def read_sweep(path) -> SweepData:
+    """Read a sweep file (also an unfinished one); ValueError if it is not one."""
+    with open_readonly(path) as f:
+        if f.attrs.get("format") != SWEEP_FORMAT or "members" not in f:
+            raise ValueError(f"file {path!s} is not a jaxpd sweep file (no jaxpd-sweep format attribute)")
+        groups = [f["members"][name] for name in sorted(f["members"])]
+        return SweepData(
+            path=str(path), version=str(f.attrs.get("version", "")), study=json.loads(f.attrs.get("study", "{}")),
+            table=json.loads(f.attrs.get("table", "[]")), labels=[str(g.attrs["label"]) for g in groups],
+            status=[str(g.attrs["status"]) for g in groups], runs=[read_run(g, path) for g in groups],
+        )
