@@ -66,22 +66,22 @@ def shard(tree, mesh_: Mesh):
     return jax.device_put(tree, sharding)
 
 
-def _masked_steps(model, state: State, dt, quota, n_steps: int) -> State:
-    """``n_steps`` steps of which only the first ``quota`` change the state."""
+def _steps(model, state: State, dt, quota, n_steps: int, masked: bool) -> State:
+    """``n_steps`` steps; with ``masked``, only the first ``quota`` advance the state.
+
+    A masked-off step is a step of size zero: it leaves u, v, a, t and the bond history exactly
+    as they are (breaking at an unchanged displacement changes nothing) and does not count, so
+    the active steps compute the same numbers as an unmasked run.
+    """
 
     def body(s, k):
-        new = central_difference_step(model, s, dt)
+        if not masked:
+            return central_difference_step(model, s, dt), None
         go = k < quota
-        return jax.tree.map(lambda a, b: jnp.where(go, a, b), new, s), None
+        new = central_difference_step(model, s, jnp.where(go, dt, jnp.zeros_like(dt)))
+        return dataclasses.replace(new, step=s.step + go.astype(s.step.dtype)), None
 
     return jax.lax.scan(body, state, jnp.arange(n_steps))[0]
-
-
-def _steps(model, state: State, dt, n_steps: int) -> State:
-    def body(s, _):
-        return central_difference_step(model, s, dt), None
-
-    return jax.lax.scan(body, state, None, length=n_steps)[0]
 
 
 @partial(jax.jit, static_argnames=("n_steps", "masked"), donate_argnames="states")
@@ -94,9 +94,7 @@ def advance_batch(models, states: State, dts, quotas, *, n_steps: int, masked: b
 
     def one(args):
         model, state, dt, quota = args
-        if masked:
-            return _masked_steps(model, state, dt, quota, n_steps)
-        return _steps(model, state, dt, n_steps)
+        return _steps(model, state, dt, quota, n_steps, masked)
 
     return jax.lax.map(jax.vmap(one), (models, states, dts, quotas))
 

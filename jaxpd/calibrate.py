@@ -118,14 +118,15 @@ def _tips(sim, model, history0, s_c):
                        sim.dump_every, tip_observable(sim.model.lattice, sim.cracks[0]))
 
 
-def speed_function(sim: Simulation, rule: BreakingRule, t_start: float, t_end: float, *, checkpoint: bool = True):
+def speed_function(sim: Simulation, rule: BreakingRule, t_start: float, t_end: float, *, checkpoint: bool = True,
+                   snapshots: int | None = None):
     """``(f, model, history0)``: ``f(model, history0, theta)`` is the soft mean crack speed (m/s),
     :func:`~jaxpd.differentiable.window_slope` over ``[t_start, t_end]`` (s) of the smooth tip
     at every dump, of ``sim`` run with ``rule``; ``theta`` ``(3,)`` = (s_c, E in Pa, load scale).
 
     ``model`` and ``history0`` (``sim``'s, with ``rule``) are arguments rather than constants, so
-    jitted versions of ``f`` count them in their memory and compile fast. ``checkpoint`` as in
-    :func:`~jaxpd.differentiable.observe_run`. The nominal ``theta`` is :func:`nominal_theta`.
+    jitted versions of ``f`` count them in their memory and compile fast. ``checkpoint`` and
+    ``snapshots`` as in :func:`~jaxpd.differentiable.observe_run`. The nominal ``theta`` is :func:`nominal_theta`.
     """
     require(sim.n_steps % sim.dump_every == 0, "needs t_end to be a whole number of dump intervals")
     times = dump_times(sim)
@@ -135,7 +136,7 @@ def speed_function(sim: Simulation, rule: BreakingRule, t_start: float, t_end: f
     def f(model, history0, theta):
         m = with_parameters(model, s_c=theta[0], E=theta[1], load_scale=theta[2])
         tips = observe_run(m, initial_state(m, history0), sim.dt, sim.n_steps // sim.dump_every,
-                           sim.dump_every, observable, checkpoint=checkpoint)
+                           sim.dump_every, observable, checkpoint=checkpoint, snapshots=snapshots)
         return window_slope(times, tips, t_start, t_end)
 
     return f, model, history0

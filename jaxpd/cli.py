@@ -28,6 +28,23 @@ def _number(name):
     return parse
 
 
+def _positive_int(name):
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            value = 0
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 1, got {text!r}")
+        return value
+
+    return parse
+
+
+#: ``jaxpd sweep`` studies: the two built-in convergence studies and the case options to vary.
+SWEEP_STUDIES = ("delta", "m", "load", "G_c", "s_c", "dt", "horizon")
+
+
 def _non_negative_int(text):
     try:
         value = int(text)
@@ -94,6 +111,26 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--kind", choices=["summary", "damage", "path", "speed"], default="summary")
     f.add_argument("--dump", type=int, default=-1, help="dump index for --kind damage (default last)")
     f.add_argument("--out", default=None, help="image file (default FILE.png)")
+    w = sub.add_parser("sweep", help="run a study (many runs as one vmapped program) into one HDF5 file")
+    w.add_argument("study", choices=list(SWEEP_STUDIES),
+                   help="delta: paper cases 1-3 (m = 4); m: delta = m*dx at fixed --dx; or a case option to vary")
+    w.add_argument("name", metavar="CASE", choices=sorted(CASES), help=f"one of {', '.join(sorted(CASES))}")
+    w.add_argument("--values", default=None,
+                   help="comma-separated values: paper cases (delta, default 1,2,3), m (default 2,3,4,5), "
+                        "or values of the varied option (required)")
+    w.add_argument("--dx", type=_number("--dx"), default=0.5e-3, help="lattice spacing of the m study (m)")
+    w.add_argument("--model", default=None, choices=["pd", "coupled"])
+    w.add_argument("--dtype", choices=["float32", "float64"], default="float32")
+    w.add_argument("--load", type=_number("--load"), help="fixed edge traction (Pa) or impact velocity (m/s)")
+    w.add_argument("--t-end", type=_number("--t-end"), help="simulated time (s)")
+    w.add_argument("--dt", type=_number("--dt"), help="time step (s)")
+    w.add_argument("--batch-size", type=_positive_int("--batch-size"), default=None,
+                   help="members vmapped together (bounds memory; default: a whole bucket)")
+    w.add_argument("--max-waste", type=_number("--max-waste"), default=0.25,
+                   help="padding allowed per bucket, as a fraction of its members' work (default 0.25)")
+    w.add_argument("--out", default=None, help="output HDF5 file (default jaxpd_sweep_STUDY_CASE.h5)")
+    w.add_argument("--quiet", action="store_true", help="no progress bar")
+    w.add_argument("--json", action="store_true", help="print the table as JSON")
     x = sub.add_parser("xdmf", help="write the ParaView XDMF sidecar of a jaxpd HDF5 file")
     x.add_argument("file", metavar="FILE.h5")
     x.add_argument("--out", default=None, help="XDMF file (default FILE.xdmf)")
@@ -229,7 +266,51 @@ def _xdmf(args) -> int:
     return 0
 
 
-COMMANDS = {"run": _run, "info": _info, "calibrate": _calibrate, "plot": _plot, "xdmf": _xdmf}
+def _sweep_values(text: str | None, study: str) -> list:
+    if text is None:
+        if study not in ("delta", "m"):
+            raise ValueError(f"--values is required for a {study} sweep (comma-separated numbers)")
+        return [1, 2, 3] if study == "delta" else [2, 3, 4, 5]
+    parse = int if study in ("delta", "m") else float
+    try:
+        return [parse(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        kind = "integers" if parse is int else "numbers"
+        raise ValueError(f"--values must be comma-separated {kind}, got {text!r}") from None
+
+
+def _sweep(args) -> int:
+    import jax
+
+    from jaxpd.studies import delta_study, m_study, parameter_study
+    from jaxpd.sweep import format_table
+
+    if args.dtype == "float64":
+        jax.config.update("jax_enable_x64", True)
+    values = _sweep_values(args.values, args.study)
+    options = dict(dtype=args.dtype)
+    for key in ("model", "load", "t_end", "dt"):
+        if getattr(args, key) is not None:
+            options[key] = getattr(args, key)
+    if args.study == "delta":
+        study = delta_study(args.name, cases=values, **options)
+    elif args.study == "m":
+        study = m_study(args.name, ms=values, dx=args.dx, **options)
+    else:
+        study = parameter_study(args.name, args.study, values, **options)
+    out = args.out or f"jaxpd_sweep_{args.study}_{args.name}.h5"
+    result = study.run(out, max_waste=args.max_waste, batch_size=args.batch_size,
+                       progress=None if not args.quiet else False)
+    table = result.table()
+    if args.json:
+        print(json.dumps(dict(out=out, wall_s=result.wall_s, members=table)))
+    else:
+        print(format_table(table))
+        print(f"wrote {out} ({len(table)} members, {len(result.buckets)} buckets, {result.wall_s:.1f} s)")
+    return 0 if all(r["status"] == "ok" for r in table) else EXIT_UNSTABLE
+
+
+COMMANDS = {"run": _run, "info": _info, "calibrate": _calibrate, "plot": _plot, "xdmf": _xdmf, "sweep": _sweep}
 
 
 def main(argv=None) -> int:

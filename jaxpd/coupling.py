@@ -30,7 +30,7 @@ import numpy as np
 
 from jaxpd.bonds import build_family
 from jaxpd.breaking import BreakingRule, HardBreaking
-from jaxpd.checks import require
+from jaxpd.checks import require, require_positive
 from jaxpd.geometry import Lattice, Segment
 from jaxpd.io import REGIONS
 from jaxpd.materials import Material, critical_stretch, micromodulus
@@ -145,16 +145,19 @@ def build_coupled_model(
     load: np.ndarray | None = None,
     velocity_bc: tuple[np.ndarray, np.ndarray] | None = None,
     partial_volume: str = "full",
+    s_c: float | None = None,
     rule: BreakingRule = HardBreaking(),
     dtype=jnp.float32,
     power_iterations: int = 200,
 ) -> tuple[CoupledModel, jnp.ndarray]:
     """Build a :class:`CoupledModel` and its initial bond history.
 
-    **Arguments** as :func:`jaxpd.model.build_model`, plus ``interface_x`` (m): nodes left of it
+    **Arguments** as :func:`jaxpd.model.build_model` (``s_c`` too), plus ``interface_x`` (m): nodes left of it
     are XFE nodes, nodes right of it PD nodes. ``load`` and ``velocity_bc`` act on the grid dofs.
     """
     dtype = jnp.dtype(dtype)
+    if s_c is not None:
+        require_positive("s_c", s_c)
     require(jnp.zeros((), dtype).dtype == dtype,
             "dtype float64 needs 64-bit JAX: call jax.config.update('jax_enable_x64', True) first")
     x, _ = lattice.coordinates()
@@ -175,7 +178,7 @@ def build_coupled_model(
         pd_lattice, horizon, c0, partial_volume=partial_volume, cracks=pd_cracks,
         no_fail=None if no_fail is None else np.asarray(no_fail)[:, pd_start:], pd_nodes=pd_nodes, dtype=dtype,
     )
-    pd = PDForce(bonds=family, s_c=jnp.asarray(critical_stretch(material, horizon), dtype),
+    pd = PDForce(bonds=family, s_c=jnp.asarray(critical_stretch(material, horizon) if s_c is None else s_c, dtype),
                  rows=jnp.asarray(pd_nodes, dtype), rule=rule)
     # XFE: elements of columns [0, n_xfe), corners [0, n_xfe]; the last node column is PD
     xfe_lattice = _window(lattice, 0, n_xfe + 1)

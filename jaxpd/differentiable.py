@@ -7,6 +7,8 @@ With hard breaking the crack position is piecewise constant in s_c; use a relaxe
 
 from __future__ import annotations
 
+import functools
+import math
 from typing import Callable
 
 import equinox as eqx
@@ -117,7 +119,7 @@ def _nested_scan(body: Callable, carry, levels: tuple[int, ...], checkpoint: boo
 
 
 def observe_run(model, state: State, dt, n_dumps: int, steps_per_dump: int, observable: Callable,
-                *, checkpoint: bool = True) -> jnp.ndarray:
+                *, checkpoint: bool = True, snapshots: int | None = None) -> jnp.ndarray:
     """Run ``n_dumps * steps_per_dump`` steps and return ``observable(model, state)`` (an array or
     a pytree of arrays) at t = 0 and after every dump, stacked to ``(n_dumps + 1, ...)``.
 
@@ -126,7 +128,21 @@ def observe_run(model, state: State, dt, n_dumps: int, steps_per_dump: int, obse
     dumps and over the steps of a dump along :func:`checkpoint_levels` and rematerialises every
     level: memory ∝ Σ levels states (22 for 20 dumps × 80 steps instead of 1600 steps' residuals)
     at the cost of one extra forward pass per level.
+
+    ``snapshots`` (an int ≥ 1) instead reverses the run with the binomial schedule of
+    :func:`revolve_schedule`: reverse mode stores only that many states (e.g. 8 for 1600 steps
+    at ≤ 6 forward passes); such a run supports ``jax.grad`` / ``jax.vjp`` but not ``jax.jvp``.
     """
+    first = observable(model, state)
+    if snapshots is None:
+        values = _nested_run(model, state, dt, n_dumps, steps_per_dump, observable, checkpoint)
+    else:
+        values = _revolve_run((model, state), dt, steps_per_dump, observable, (n_dumps * steps_per_dump, snapshots))
+    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), first, values)
+
+
+def _nested_run(model, state, dt, n_dumps, steps_per_dump, observable, checkpoint):
+    """Observable after every dump ``(n_dumps, ...)``, nested scans along :func:`checkpoint_levels`."""
 
     def step(s):
         return central_difference_step(model, s, dt), None
@@ -135,9 +151,150 @@ def observe_run(model, state: State, dt, n_dumps: int, steps_per_dump: int, obse
         s = _nested_scan(step, s, checkpoint_levels(steps_per_dump), checkpoint)[0]
         return s, observable(model, s)
 
-    _, values = _nested_scan(chunk, state, checkpoint_levels(n_dumps), checkpoint)
-    first = observable(model, state)
-    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), first, values)
+    return _nested_scan(chunk, state, checkpoint_levels(n_dumps), checkpoint)[1]
+
+
+#: Kinds of the backward-pass actions of :func:`revolve_schedule`.
+ADVANCE, STORE, RESTORE, ADJOINT = range(4)
+
+
+def _sweeps(n: int, free: int) -> int:
+    """Fewest forward sweeps t with C(free + t, t) ≥ ``n``: reversing ``n`` steps with ``free`` snapshots."""
+    t = 0
+    while math.comb(free + t, t) < n:
+        t += 1
+    return t
+
+
+@functools.lru_cache(maxsize=16)
+def revolve_schedule(n_steps: int, snapshots: int) -> tuple[np.ndarray, np.ndarray]:
+    """Binomial checkpointing (Griewank's Revolve) of ``n_steps`` steps with ``snapshots`` stored states.
+
+    Returns ``(stores, actions)``: ``stores`` ``(n_steps,)`` int32, the slot in which the forward
+    pass keeps state i (the input of step i; −1: none; slot 0 holds state 0), and ``actions``
+    ``(n_actions, 2)`` int32 rows ``(kind, argument)`` of the backward pass, which starts with
+    the forward pass's slots: ``ADVANCE`` (one step), ``STORE``/``RESTORE`` slot, and ``ADJOINT`` i
+    (the adjoint of step i, state i in hand), for i = n_steps − 1 down to 0. With s free slots a
+    stretch of n steps is split after m = n − C(s − 1 + t, t) steps (t = :func:`_sweeps`), the
+    state there stored and the two parts reversed right first, so no step runs more than
+    t + 1 times.
+    """
+    if n_steps < 1 or snapshots < 1:
+        raise ValueError(f"need n_steps >= 1 and snapshots >= 1, got {n_steps} and {snapshots}")
+    actions, here = [], [0]
+
+    def bring(a, slot):
+        if here[0] != a:
+            actions.append((RESTORE, slot))
+            here[0] = a
+
+    def advance(k):
+        actions.extend([(ADVANCE, 0)] * k)
+        here[0] += k
+
+    def reverse(a, b, slot, free):
+        while b - a > 1 and free:  # the left part [a, a + m) reuses the free slots once the right one is done
+            m = max(1, b - a - math.comb(len(free) - 1 + _sweeps(b - a, len(free)), len(free) - 1))
+            bring(a, slot)
+            advance(m)
+            actions.append((STORE, free[0]))
+            reverse(a + m, b, free[0], free[1:])
+            b = a + m
+        for i in range(b - 1, a - 1, -1):
+            bring(a, slot)
+            advance(i - a)
+            actions.append((ADJOINT, i))
+
+    reverse(0, n_steps, 0, list(range(1, snapshots)))
+    first = next(k for k, (kind, _) in enumerate(actions) if kind == ADJOINT)
+    stores = np.full(n_steps, -1, np.int32)
+    stores[0], position = 0, 0
+    for kind, arg in actions[:first]:
+        position += kind == ADVANCE
+        if kind == STORE:
+            stores[position] = arg
+    last = max(np.flatnonzero(stores >= 0))
+    start = [(RESTORE, int(stores[last]))] + [(ADVANCE, 0)] * (position - last)
+    actions = np.asarray(start + actions[first:], np.int32).reshape(-1, 2)
+    stores.flags.writeable = actions.flags.writeable = False  # cached
+    return stores, actions
+
+
+@eqx.filter_custom_vjp
+def _revolve_run(inputs, dt, steps_per_dump, observable, schedule):
+    """Observable after every dump ``(n_dumps, ...)`` of a run of ``inputs = (model, state)``;
+    reverse mode follows :func:`revolve_schedule` ``(*schedule)``, ``schedule = (n_steps, snapshots)``."""
+    return _revolve_forward(inputs, dt, steps_per_dump, observable, schedule)[0]
+
+
+def _revolve_forward(inputs, dt, steps_per_dump, observable, schedule):
+    """``(values, slots)``: the observables and the states kept in ``slots`` (stacked, ``(snapshots, ...)``)."""
+    model, state = inputs
+    stores = revolve_schedule(*schedule)[0].reshape(-1, steps_per_dump)
+    n_slots = schedule[1]
+    slots = jax.tree_util.tree_map(lambda x: jnp.zeros((n_slots,) + x.shape, x.dtype), state)
+
+    def step(carry, slot):
+        s, slots = carry
+        slots = jax.lax.cond(slot >= 0, lambda: _put(slots, slot, s), lambda: slots)
+        return (central_difference_step(model, s, dt), slots), None
+
+    def dump(carry, slot_row):
+        carry = jax.lax.scan(step, carry, slot_row)[0]
+        return carry, observable(model, carry[0])
+
+    (_, slots), values = jax.lax.scan(dump, (state, slots), jnp.asarray(stores))
+    return values, slots
+
+
+def _put(slots, k, state):
+    return jax.tree_util.tree_map(lambda b, x: b.at[k].set(x), slots, state)
+
+
+@_revolve_run.def_fwd
+def _revolve_fwd(perturbed, inputs, dt, steps_per_dump, observable, schedule):
+    return _revolve_forward(inputs, dt, steps_per_dump, observable, schedule)
+
+
+@_revolve_run.def_bwd
+def _revolve_bwd(slots, ct_values, perturbed, inputs, dt, steps_per_dump, observable, schedule):
+    """Cotangents of ``(model, state)`` (floating leaves): the schedule's actions in one ``fori_loop``."""
+    model, state = inputs
+    m_diff, m_rest = eqx.partition(model, eqx.is_inexact_array)
+    shapes = jax.eval_shape(lambda: _revolve_forward(inputs, dt, steps_per_dump, observable, schedule)[0])
+    ct_values = jax.tree_util.tree_map(lambda v, c: jnp.zeros(v.shape, v.dtype) if c is None else c, shapes, ct_values)
+
+    def pull(s, ct_s, i, with_value):
+        """Cotangents of (model, state i) of step i (and of the observable after it, at a dump)."""
+        s_diff, s_rest = eqx.partition(s, eqx.is_inexact_array)
+
+        def f(m_diff, s_diff):
+            m = eqx.combine(m_diff, m_rest)
+            s1 = central_difference_step(m, eqx.combine(s_diff, s_rest), dt)
+            return eqx.filter(s1, eqx.is_inexact_array), (observable(m, s1) if with_value else None)
+
+        dump = (i + 1) // steps_per_dump - 1
+        ct_o = jax.tree_util.tree_map(lambda c: c[dump], ct_values) if with_value else None
+        return jax.vjp(f, m_diff, s_diff)[1]((ct_s, ct_o))
+
+    def adjoint(i, carry):
+        s, slots, ct_s, ct_m = carry
+        g_m, g_s = jax.lax.cond((i + 1) % steps_per_dump == 0, lambda: pull(s, ct_s, i, True),
+                                lambda: pull(s, ct_s, i, False))
+        return s, slots, g_s, jax.tree_util.tree_map(jnp.add, ct_m, g_m)
+
+    branches = [  # indexed by ADVANCE, STORE, RESTORE, ADJOINT
+        lambda arg, c: (central_difference_step(model, c[0], dt),) + c[1:],
+        lambda arg, c: (c[0], _put(c[1], arg, c[0])) + c[2:],
+        lambda arg, c: (jax.tree_util.tree_map(lambda b: b[arg], c[1]),) + c[1:],
+        adjoint,
+    ]
+    actions = jnp.asarray(revolve_schedule(*schedule)[1])
+    zeros = jax.tree_util.tree_map(jnp.zeros_like, (m_diff, eqx.filter(state, eqx.is_inexact_array)))
+    carry = (state, slots, zeros[1], zeros[0])
+    carry = jax.lax.fori_loop(0, actions.shape[0],
+                              lambda k, c: jax.lax.switch(actions[k, 0], branches, actions[k, 1], c), carry)
+    return carry[3], carry[2]
 
 
 def window_slope(times, values, t_start: float, t_end: float) -> jnp.ndarray:

@@ -151,7 +151,8 @@ def _case_options(config: dict) -> dict:
     return dict(case=config["paper_case"], model=config["model"], dtype=config["dtype"], dx=config["dx_m"],
                 horizon=config["horizon_m"], load=load, dt=dt, t_end=config["t_end_s"],
                 dump_interval=config["dump_every"] * dt, partial_volume=config["partial_volume"],
-                scheme=config["scheme"], allow_unstable=dt > config["stable_dt_s"])
+                scheme=config["scheme"], allow_unstable=dt > config["stable_dt_s"], G_c=config.get("G_c_j_m2"),
+                s_c=config.get("s_c"))
 
 
 def resume(path, sim: Simulation | None = None, *, progress: bool | None = None) -> Result:
