@@ -87,7 +87,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="finish the interrupted run in FILE.h5 from its last checkpoint (no CASE or case options)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--json", action="store_true", help="print the summary as JSON")
-    i = sub.add_parser("info", help="summarise a jaxpd HDF5 file")
+    i = sub.add_parser("info", help="summarise a jaxpd HDF5 file (a run, or a sweep's table)")
     i.add_argument("file", metavar="FILE.h5")
     i.add_argument("--json", action="store_true", help="print the summary as JSON")
     c = sub.add_parser("calibrate", help="fit s_c or G_c of a case to a measured crack speed")
@@ -201,10 +201,30 @@ def _finish(execute, out: str, as_json: bool) -> int:
     return 0
 
 
+def _sweep_info(path: str, as_json: bool) -> int:
+    from jaxpd.sweep_io import read_sweep
+    from jaxpd.sweeps import format_table
+
+    data = read_sweep(path)
+    members = [dict(label=label, status=status, n_dumps=len(run.times))
+               for label, status, run in zip(data.labels, data.status, data.runs)]
+    if as_json:
+        print(json.dumps(dict(file=path, version=data.version, study=data.study, members=members, table=data.table)))
+    elif data.table:
+        print(format_table(data.table))
+    else:
+        for m in members:
+            print(f"{m['label']}: {m['status']}, {m['n_dumps']} dumps")
+    return 0
+
+
 def _info(args) -> int:
     from jaxpd.io import read
     from jaxpd.runner import summarize
+    from jaxpd.sweep_io import is_sweep_file
 
+    if is_sweep_file(args.file):
+        return _sweep_info(args.file, args.json)
     data = read(args.file)
     summary = dict(data.summary)
     fresh, _ = summarize(data.times, data.damage, data.lattice, data.cracks)
@@ -283,7 +303,7 @@ def _sweep(args) -> int:
     import jax
 
     from jaxpd.studies import delta_study, m_study, parameter_study
-    from jaxpd.sweep import format_table
+    from jaxpd.sweeps import format_table
 
     if args.dtype == "float64":
         jax.config.update("jax_enable_x64", True)

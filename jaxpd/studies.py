@@ -20,10 +20,10 @@ from jaxpd.simulation import Simulation
 @dataclasses.dataclass
 class Study:
     """Members of one sweep: ``simulations`` with their ``labels``, made from the built-in case
-    ``case`` by varying ``parameter`` over ``values`` with the other ``options`` fixed."""
+    ``case_name`` by varying ``parameter`` over ``values`` with the other ``options`` fixed."""
 
     name: str
-    case: str
+    case_name: str
     parameter: str
     values: list
     labels: list[str]
@@ -32,12 +32,12 @@ class Study:
 
     def describe(self) -> dict:
         """The study as JSON-ready data (written to the sweep file)."""
-        return dict(study=self.name, case=self.case, parameter=self.parameter, values=list(self.values),
+        return dict(study=self.name, case=self.case_name, parameter=self.parameter, values=list(self.values),
                     options={k: v for k, v in self.options.items() if isinstance(v, (str, int, float, bool))})
 
     def run(self, out=None, **sweep_options):
-        """Run the study with :func:`jaxpd.sweep.sweep`; ``out``: one HDF5 file for all members."""
-        from jaxpd.sweep import sweep
+        """Run the study with :func:`jaxpd.sweeps.sweep`; ``out``: one HDF5 file for all members."""
+        from jaxpd.sweeps import sweep
 
         return sweep(self.simulations, out, labels=self.labels, study=self.describe(), **sweep_options)
 
@@ -48,33 +48,33 @@ def _values(values: Sequence, parameter: str) -> list:
     return values
 
 
-def delta_study(case: str = "branching", *, cases: Sequence[int] = (1, 2, 3), **options) -> Study:
-    """The δ-study: the paper cases ``cases`` of ``case`` (δ = 4/2/1 mm, Δx = δ/4); ``options``
+def delta_study(name: str = "branching", *, cases: Sequence[int] = (1, 2, 3), **options) -> Study:
+    """The δ-study: the paper cases ``cases`` of the built-in case ``name`` (δ = 4/2/1 mm, Δx = δ/4); ``options``
     are passed to the case function (e.g. ``model``, ``dtype``, ``t_end``)."""
     cases = _values(cases, "cases")
-    sims = [get_case(case, case=c, **options) for c in cases]
+    sims = [get_case(name, case=c, **options) for c in cases]
     labels = [f"case {c}: delta={1e3 * HORIZONS[c]:g} mm" for c in cases]
-    return Study("delta", case, "case", cases, labels, sims, options)
+    return Study("delta", name, "case", cases, labels, sims, options)
 
 
-def m_study(case: str = "branching", *, ms: Sequence[int] = (2, 3, 4, 5), dx: float = 0.5e-3, **options) -> Study:
+def m_study(name: str = "branching", *, ms: Sequence[int] = (2, 3, 4, 5), dx: float = 0.5e-3, **options) -> Study:
     """The m-study: δ = m·``dx`` for each m of ``ms`` at fixed lattice spacing ``dx`` (m)."""
     ms = _values(ms, "m")
     for m in ms:
         require(isinstance(m, int) and m >= 1, f"m must be an integer >= 1, got {m!r}")
-    sims = [get_case(case, dx=dx, horizon=m * dx, **options) for m in ms]
+    sims = [get_case(name, dx=dx, horizon=m * dx, **options) for m in ms]
     labels = [f"m={m}: delta={1e3 * m * dx:g} mm" for m in ms]
-    return Study("m", case, "m", ms, labels, sims, dict(options, dx=dx))
+    return Study("m", name, "m", ms, labels, sims, dict(options, dx=dx))
 
 
-def parameter_study(case: str, parameter: str, values: Sequence, **options) -> Study:
-    """``case`` run once per value of its option ``parameter`` (e.g. ``"load"`` in Pa, ``"G_c"``
+def parameter_study(name: str, parameter: str, values: Sequence, **options) -> Study:
+    """The built-in case ``name`` run once per value of its option ``parameter`` (e.g. ``"load"`` in Pa, ``"G_c"``
     in J/m², ``"s_c"``)."""
-    require_choice("case name", case, tuple(CASES))
-    accepted = tuple(k for k in inspect.signature(CASES[case]).parameters if k != "case")
+    require_choice("case name", name, tuple(CASES))
+    accepted = tuple(inspect.signature(CASES[name]).parameters)
     require_choice("parameter", parameter, accepted)
     values = _values(values, parameter)
     require(parameter not in options, f"{parameter} is the swept parameter; do not also fix it")
-    sims = [get_case(case, **{parameter: v}, **options) for v in values]
+    sims = [get_case(name, **{parameter: v}, **options) for v in values]
     labels = [f"{parameter}={v:g}" for v in values]
-    return Study(parameter, case, parameter, values, labels, sims, options)
+    return Study(parameter, name, parameter, values, labels, sims, options)

@@ -15,7 +15,7 @@ import jaxpd
 from jaxpd import padding
 from jaxpd.integrate import advance
 from jaxpd.studies import delta_study, m_study, parameter_study
-from jaxpd.sweep import plan_buckets, sweep
+from jaxpd.sweeps import plan_buckets, sweep
 from jaxpd.sweep_io import read_sweep
 
 T_END = 24e-6  # the case-1 crack has grown ~15 mm by then
@@ -70,6 +70,18 @@ def test_mixed_horizons_in_one_bucket_equal_lone_runs(x64):
     _same_run(result.members[0], _alone(sims[0]))
 
 
+def test_coupled_members_equal_lone_runs(x64):
+    sims = [jaxpd.crack_speed(1, model="coupled", load=load, t_end=T_END, dtype="float64") for load in (13e6, 14e6)]
+    result = sweep(sims, progress=False)
+    assert len(result.buckets) == 1 and result.buckets[0]["capacity"] is None  # same shapes, no padding
+    alone = _alone(sims[1])
+    member = result.members[1]
+    assert alone.summary["tip_x_m"][0] > 55e-3
+    np.testing.assert_array_equal(member.damage, alone.damage)
+    for a, b in zip(member.state.u, alone.state.u):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
 def test_float32_members_match_lone_runs():
     sims = [jaxpd.branching(1, load=load) for load in (12e6, 13e6)]
     result = sweep(sims, progress=False)
@@ -100,7 +112,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 import numpy as np
 import jaxpd
-from jaxpd.sweep import sweep
+from jaxpd.sweeps import sweep
 assert len(jax.devices()) == 2, jax.devices()
 sims = [jaxpd.branching(1, load=l, t_end=16e-6, dtype="float64") for l in (11e6, 12e6, 13e6)]
 both = sweep(sims, progress=False)
@@ -186,6 +198,10 @@ def test_sweep_command(tmp_path):
     report = json.loads(run.stdout.strip().splitlines()[-1])
     assert [m["label"] for m in report["members"]] == ["load=1.1e+07", "load=1.3e+07"]
     assert read_sweep(out).status == ["ok", "ok"]
+    info = subprocess.run([sys.executable, "-m", "jaxpd.cli", "info", str(out), "--json"], capture_output=True,
+                          text=True)
+    assert info.returncode == 0, info.stderr
+    assert [r["label"] for r in json.loads(info.stdout)["table"]] == ["load=1.1e+07", "load=1.3e+07"]
     bad = subprocess.run([sys.executable, "-m", "jaxpd.cli", "sweep", "load", "branching", "--values", "x"],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "--values" in bad.stderr
