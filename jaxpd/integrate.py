@@ -48,7 +48,7 @@ def healthy(model, v) -> jnp.ndarray:
     (a NaN or inf fails the test too).
     """
     limit = jnp.sqrt(model.material.E / model.material.rho)
-    peak = jnp.max(jnp.stack([jnp.max(jnp.abs(leaf)) for leaf in jax.tree.leaves(v)]))
+    peak = jnp.max(jnp.stack([jnp.max(jnp.abs(leaf), initial=0.0) for leaf in jax.tree.leaves(v)]))
     return peak < limit
 
 
