@@ -18,7 +18,9 @@ import optax
 
 from jaxpd.breaking import BreakingRule, StraightThroughBreaking
 from jaxpd.checks import require, require_choice, require_positive
-from jaxpd.differentiable import observe_run, soft_tip_x, tip_observable, window_slope, with_parameters
+from jaxpd.differentiable import (
+    observe_run, observe_run_reverse, soft_tip_x, tip_observable, window_slope, with_parameters,
+)
 from jaxpd.integrate import initial_state
 from jaxpd.materials import critical_stretch
 from jaxpd.runner import run
@@ -125,8 +127,10 @@ def speed_function(sim: Simulation, rule: BreakingRule, t_start: float, t_end: f
     at every dump, of ``sim`` run with ``rule``; ``theta`` ``(3,)`` = (s_c, E in Pa, load scale).
 
     ``model`` and ``history0`` (``sim``'s, with ``rule``) are arguments rather than constants, so
-    jitted versions of ``f`` count them in their memory and compile fast. ``checkpoint`` and
-    ``snapshots`` as in :func:`~jaxpd.differentiable.observe_run`. The nominal ``theta`` is :func:`nominal_theta`.
+    jitted versions of ``f`` count them in their memory and compile fast. ``checkpoint`` as in
+    :func:`~jaxpd.differentiable.observe_run`; with ``snapshots`` (an int) ``f`` runs through
+    :func:`~jaxpd.differentiable.observe_run_reverse` instead: reverse mode only, binomial
+    checkpointing with that many stored states. The nominal ``theta`` is :func:`nominal_theta`.
     """
     require(sim.n_steps % sim.dump_every == 0, "needs t_end to be a whole number of dump intervals")
     times = dump_times(sim)
@@ -135,8 +139,12 @@ def speed_function(sim: Simulation, rule: BreakingRule, t_start: float, t_end: f
 
     def f(model, history0, theta):
         m = with_parameters(model, s_c=theta[0], E=theta[1], load_scale=theta[2])
-        tips = observe_run(m, initial_state(m, history0), sim.dt, sim.n_steps // sim.dump_every,
-                           sim.dump_every, observable, checkpoint=checkpoint, snapshots=snapshots)
+        n_dumps = sim.n_steps // sim.dump_every
+        if snapshots is None:
+            tips = observe_run(m, initial_state(m, history0), sim.dt, n_dumps, sim.dump_every, observable,
+                               checkpoint=checkpoint)
+        else:
+            tips = observe_run_reverse(m, history0, sim.dt, n_dumps, sim.dump_every, observable, snapshots=snapshots)
         return window_slope(times, tips, t_start, t_end)
 
     return f, model, history0

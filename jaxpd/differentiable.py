@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxpd.geometry import Lattice, Segment
-from jaxpd.integrate import State, central_difference_step
+from jaxpd.integrate import State, central_difference_step, initial_state
 from jaxpd.observe import TIP_THRESHOLD
 
 
@@ -119,7 +119,7 @@ def _nested_scan(body: Callable, carry, levels: tuple[int, ...], checkpoint: boo
 
 
 def observe_run(model, state: State, dt, n_dumps: int, steps_per_dump: int, observable: Callable,
-                *, checkpoint: bool = True, snapshots: int | None = None) -> jnp.ndarray:
+                *, checkpoint: bool = True) -> jnp.ndarray:
     """Run ``n_dumps * steps_per_dump`` steps and return ``observable(model, state)`` (an array or
     a pytree of arrays) at t = 0 and after every dump, stacked to ``(n_dumps + 1, ...)``.
 
@@ -127,22 +127,8 @@ def observe_run(model, state: State, dt, n_dumps: int, steps_per_dump: int, obse
     independent of the number of steps. For reverse mode ``checkpoint`` nests the scans over
     dumps and over the steps of a dump along :func:`checkpoint_levels` and rematerialises every
     level: memory ∝ Σ levels states (22 for 20 dumps × 80 steps instead of 1600 steps' residuals)
-    at the cost of one extra forward pass per level.
-
-    ``snapshots`` (an int ≥ 1) instead reverses the run with the binomial schedule of
-    :func:`revolve_schedule`: reverse mode stores only that many states (e.g. 8 for 1600 steps
-    at ≤ 6 forward passes); such a run supports ``jax.grad`` / ``jax.vjp`` but not ``jax.jvp``.
+    at the cost of one extra forward pass per level. :func:`observe_run_reverse` needs less.
     """
-    first = observable(model, state)
-    if snapshots is None:
-        values = _nested_run(model, state, dt, n_dumps, steps_per_dump, observable, checkpoint)
-    else:
-        values = _revolve_run((model, state), dt, steps_per_dump, observable, (n_dumps * steps_per_dump, snapshots))
-    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), first, values)
-
-
-def _nested_run(model, state, dt, n_dumps, steps_per_dump, observable, checkpoint):
-    """Observable after every dump ``(n_dumps, ...)``, nested scans along :func:`checkpoint_levels`."""
 
     def step(s):
         return central_difference_step(model, s, dt), None
@@ -151,11 +137,29 @@ def _nested_run(model, state, dt, n_dumps, steps_per_dump, observable, checkpoin
         s = _nested_scan(step, s, checkpoint_levels(steps_per_dump), checkpoint)[0]
         return s, observable(model, s)
 
-    return _nested_scan(chunk, state, checkpoint_levels(n_dumps), checkpoint)[1]
+    _, values = _nested_scan(chunk, state, checkpoint_levels(n_dumps), checkpoint)
+    first = observable(model, state)
+    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), first, values)
 
 
-#: Kinds of the backward-pass actions of :func:`revolve_schedule`.
-ADVANCE, STORE, RESTORE, ADJOINT = range(4)
+def observe_run_reverse(model, history0: jnp.ndarray, dt, n_dumps: int, steps_per_dump: int,
+                        observable: Callable, *, snapshots: int) -> jnp.ndarray:
+    """:func:`observe_run` from ``initial_state(model, history0)``, for reverse mode (``jax.grad``,
+    ``jax.vjp``; ``jax.jvp`` is not supported) with binomial checkpointing.
+
+    The forward pass keeps ``snapshots`` states (≥ 1); the backward pass follows
+    :func:`revolve_schedule`, rerunning steps from them, and also reverses the initial state and
+    the observables inside its one loop, so no residual outlives a step: memory ≈ ``snapshots``
+    states plus one step's reverse pass. 8 snapshots reverse 1600 steps at ≤ 6 runs of each step.
+    """
+    inputs = jax.tree_util.tree_map(  # integer and bool leaves must enter the custom rule unperturbed
+        lambda x: jax.lax.stop_gradient(x) if eqx.is_array(x) and not eqx.is_inexact_array(x) else x,
+        (model, history0))
+    return _revolve_run(inputs, dt, steps_per_dump, observable, (n_dumps * steps_per_dump, snapshots))
+
+
+#: Kinds of the backward-pass actions of :func:`revolve_schedule` (``START``: the initial state's adjoint).
+ADVANCE, STORE, RESTORE, ADJOINT, START = range(5)
 
 
 def _sweeps(n: int, free: int) -> int:
@@ -168,16 +172,17 @@ def _sweeps(n: int, free: int) -> int:
 
 @functools.lru_cache(maxsize=16)
 def revolve_schedule(n_steps: int, snapshots: int) -> tuple[np.ndarray, np.ndarray]:
-    """Binomial checkpointing (Griewank's Revolve) of ``n_steps`` steps with ``snapshots`` stored states.
+    """Binomial checkpointing (Griewank & Walther) of ``n_steps`` steps with ``snapshots`` stored states.
 
     Returns ``(stores, actions)``: ``stores`` ``(n_steps,)`` int32, the slot in which the forward
     pass keeps state i (the input of step i; −1: none; slot 0 holds state 0), and ``actions``
     ``(n_actions, 2)`` int32 rows ``(kind, argument)`` of the backward pass, which starts with
     the forward pass's slots: ``ADVANCE`` (one step), ``STORE``/``RESTORE`` slot, and ``ADJOINT`` i
-    (the adjoint of step i, state i in hand), for i = n_steps − 1 down to 0. With s free slots a
-    stretch of n steps is split after m = n − C(s − 1 + t, t) steps (t = :func:`_sweeps`), the
-    state there stored and the two parts reversed right first, so no step runs more than
-    t + 1 times.
+    (the adjoint of step i, state i in hand), for i = n_steps − 1 down to 0. With s ≥ 1 free
+    slots a stretch of n steps is split after m = max(1, n − C(s − 1 + t, t)) steps
+    (t = :func:`_sweeps`), the state there stored and the two parts reversed right first: the
+    right part fits s − 1 slots and t sweeps, the left one s slots and t − 1, so no step runs
+    more than t + 1 times (forward pass included). One snapshot reruns from state 0 per step.
     """
     if n_steps < 1 or snapshots < 1:
         raise ValueError(f"need n_steps >= 1 and snapshots >= 1, got {n_steps} and {snapshots}")
@@ -222,17 +227,17 @@ def revolve_schedule(n_steps: int, snapshots: int) -> tuple[np.ndarray, np.ndarr
 
 @eqx.filter_custom_vjp
 def _revolve_run(inputs, dt, steps_per_dump, observable, schedule):
-    """Observable after every dump ``(n_dumps, ...)`` of a run of ``inputs = (model, state)``;
-    reverse mode follows :func:`revolve_schedule` ``(*schedule)``, ``schedule = (n_steps, snapshots)``."""
+    """The observables ``(n_dumps + 1, ...)`` of a run from ``inputs = (model, history0)``; reverse
+    mode follows :func:`revolve_schedule` ``(*schedule)``, ``schedule = (n_steps, snapshots)``."""
     return _revolve_forward(inputs, dt, steps_per_dump, observable, schedule)[0]
 
 
 def _revolve_forward(inputs, dt, steps_per_dump, observable, schedule):
     """``(values, slots)``: the observables and the states kept in ``slots`` (stacked, ``(snapshots, ...)``)."""
-    model, state = inputs
+    model, history0 = inputs
+    state = initial_state(model, history0)
     stores = revolve_schedule(*schedule)[0].reshape(-1, steps_per_dump)
-    n_slots = schedule[1]
-    slots = jax.tree_util.tree_map(lambda x: jnp.zeros((n_slots,) + x.shape, x.dtype), state)
+    slots = jax.tree_util.tree_map(lambda x: jnp.zeros((schedule[1],) + x.shape, x.dtype), state)
 
     def step(carry, slot):
         s, slots = carry
@@ -244,11 +249,23 @@ def _revolve_forward(inputs, dt, steps_per_dump, observable, schedule):
         return carry, observable(model, carry[0])
 
     (_, slots), values = jax.lax.scan(dump, (state, slots), jnp.asarray(stores))
-    return values, slots
+    first = observable(model, state)
+    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), first, values), slots
 
 
 def _put(slots, k, state):
-    return jax.tree_util.tree_map(lambda b, x: b.at[k].set(x), slots, state)
+    """``slots`` with ``state`` in slot ``k``."""
+    return jax.tree_util.tree_map(lambda b, x: jax.lax.dynamic_update_index_in_dim(b, x, k, 0), slots, state)
+
+
+def _take(slots, k):
+    """The state in slot ``k`` of ``slots``."""
+    return jax.tree_util.tree_map(lambda b: jax.lax.dynamic_index_in_dim(b, k, 0, keepdims=False), slots)
+
+
+def _floats(tree):
+    """The floating-point leaves of ``tree`` (others None)."""
+    return eqx.filter(tree, eqx.is_inexact_array)
 
 
 @_revolve_run.def_fwd
@@ -258,11 +275,13 @@ def _revolve_fwd(perturbed, inputs, dt, steps_per_dump, observable, schedule):
 
 @_revolve_run.def_bwd
 def _revolve_bwd(slots, ct_values, perturbed, inputs, dt, steps_per_dump, observable, schedule):
-    """Cotangents of ``(model, state)`` (floating leaves): the schedule's actions in one ``fori_loop``."""
-    model, state = inputs
+    """Cotangents of ``(model, history0)`` (floating leaves): the schedule's actions, then
+    ``START``, in one ``fori_loop`` (XLA cannot hoist reruns out of it)."""
+    model, history0 = inputs
     m_diff, m_rest = eqx.partition(model, eqx.is_inexact_array)
     shapes = jax.eval_shape(lambda: _revolve_forward(inputs, dt, steps_per_dump, observable, schedule)[0])
-    ct_values = jax.tree_util.tree_map(lambda v, c: jnp.zeros(v.shape, v.dtype) if c is None else c, shapes, ct_values)
+    ct_values = jax.tree_util.tree_map(lambda v, c: jnp.zeros(v.shape, v.dtype) if c is None else c, shapes,
+                                       ct_values, is_leaf=lambda x: x is None)
 
     def pull(s, ct_s, i, with_value):
         """Cotangents of (model, state i) of step i (and of the observable after it, at a dump)."""
@@ -271,30 +290,52 @@ def _revolve_bwd(slots, ct_values, perturbed, inputs, dt, steps_per_dump, observ
         def f(m_diff, s_diff):
             m = eqx.combine(m_diff, m_rest)
             s1 = central_difference_step(m, eqx.combine(s_diff, s_rest), dt)
-            return eqx.filter(s1, eqx.is_inexact_array), (observable(m, s1) if with_value else None)
+            return _floats(s1), (observable(m, s1) if with_value else None)
 
-        dump = (i + 1) // steps_per_dump - 1
-        ct_o = jax.tree_util.tree_map(lambda c: c[dump], ct_values) if with_value else None
+        ct_o = jax.tree_util.tree_map(lambda c: c[(i + 1) // steps_per_dump], ct_values) if with_value else None
         return jax.vjp(f, m_diff, s_diff)[1]((ct_s, ct_o))
 
-    def adjoint(i, carry):
-        s, slots, ct_s, ct_m = carry
+    def adjoint(i, s, ct_s, ct_m):
         g_m, g_s = jax.lax.cond((i + 1) % steps_per_dump == 0, lambda: pull(s, ct_s, i, True),
                                 lambda: pull(s, ct_s, i, False))
-        return s, slots, g_s, jax.tree_util.tree_map(jnp.add, ct_m, g_m)
+        return s, g_s, jax.tree_util.tree_map(jnp.add, ct_m, g_m)
 
-    branches = [  # indexed by ADVANCE, STORE, RESTORE, ADJOINT
-        lambda arg, c: (central_difference_step(model, c[0], dt),) + c[1:],
-        lambda arg, c: (c[0], _put(c[1], arg, c[0])) + c[2:],
-        lambda arg, c: (jax.tree_util.tree_map(lambda b: b[arg], c[1]),) + c[1:],
+    def start(i, s, ct_s, ct_m):
+        """Adjoint of the initial state and its observable; the history0 cotangent goes to ``ct_s.bonds``."""
+        h_diff, h_rest = eqx.partition(history0, eqx.is_inexact_array)
+
+        def f(m_diff, h_diff):
+            m = eqx.combine(m_diff, m_rest)
+            s0 = initial_state(m, eqx.combine(h_diff, h_rest))
+            return _floats(s0), observable(m, s0)
+
+        g_m, g_h = jax.vjp(f, m_diff, h_diff)[1]((ct_s, jax.tree_util.tree_map(lambda c: c[0], ct_values)))
+        ct_s = jax.tree_util.tree_map(jnp.zeros_like, ct_s)
+        ct_s = ct_s if g_h is None else eqx.tree_at(lambda c: c.bonds, ct_s, g_h)
+        return s, ct_s, jax.tree_util.tree_map(jnp.add, ct_m, g_m)
+
+    branches = [  # indexed by ADVANCE, STORE, RESTORE, ADJOINT, START; slots stay out of them (no copies)
+        lambda i, s, ct_s, ct_m: (central_difference_step(model, s, dt), ct_s, ct_m),
+        lambda i, *c: c,
+        lambda i, *c: c,
         adjoint,
+        start,
     ]
-    actions = jnp.asarray(revolve_schedule(*schedule)[1])
-    zeros = jax.tree_util.tree_map(jnp.zeros_like, (m_diff, eqx.filter(state, eqx.is_inexact_array)))
-    carry = (state, slots, zeros[1], zeros[0])
-    carry = jax.lax.fori_loop(0, actions.shape[0],
-                              lambda k, c: jax.lax.switch(actions[k, 0], branches, actions[k, 1], c), carry)
-    return carry[3], carry[2]
+    actions = jnp.asarray(np.concatenate([revolve_schedule(*schedule)[1], [[START, 0]]]), jnp.int32)
+
+    def act(k, carry):
+        s, slots, ct_s, ct_m = carry
+        kind, arg = actions[k, 0], actions[k, 1]
+        kept = _take(slots, arg)
+        s = jax.tree_util.tree_map(lambda x, y: jnp.where(kind == RESTORE, y, x), s, kept)
+        slots = _put(slots, arg, jax.tree_util.tree_map(lambda x, y: jnp.where(kind == STORE, x, y), s, kept))
+        s, ct_s, ct_m = jax.lax.switch(kind, branches, arg, s, ct_s, ct_m)
+        return s, slots, ct_s, ct_m
+
+    state = _take(slots, 0)
+    zeros = jax.tree_util.tree_map(jnp.zeros_like, (m_diff, _floats(state)))
+    _, _, ct_s, ct_m = jax.lax.fori_loop(0, actions.shape[0], act, (state, slots, zeros[1], zeros[0]))
+    return ct_m, (ct_s.bonds if eqx.is_inexact_array(history0) else None)
 
 
 def window_slope(times, values, t_start: float, t_end: float) -> jnp.ndarray:

@@ -3,8 +3,8 @@
 Soda-lime plate, paper case 1, 14 MPa, 40 µs at Δt = 25 ns (1600 steps), sigmoid breaking;
 the observable is the soft mean crack speed over 10–30 µs. Three modes: ``plain`` (the value),
 ``forward`` (value and one jvp, along s_c), ``forward3`` (``jacfwd``: the three tangents
-s_c, E, load at once) and ``reverse`` (value and
-gradient, checkpointed nested scans). Bytes are XLA's compiled memory analysis (temp +
+s_c, E, load at once) and ``reverse`` (value and gradient,
+:func:`~jaxpd.differentiable.observe_run_reverse` with ``SNAPSHOTS`` stored states). Bytes are XLA's compiled memory analysis (temp +
 argument + output); ``rss`` is the peak resident set of a fresh subprocess per mode. The last
 line printed is a JSON object.
 
@@ -30,6 +30,7 @@ from jaxpd.calibrate import nominal_theta, speed_function
 
 MODES = ("plain", "forward", "forward3", "reverse")
 WINDOW = (10e-6, 30e-6)
+SNAPSHOTS = 8  # states kept by reverse mode: ≤ 6 runs of each of the 1600 steps
 
 
 def mode_function(f, mode: str):
@@ -44,11 +45,12 @@ def mode_function(f, mode: str):
     return lambda m, h, theta: jax.value_and_grad(lambda p: f(m, h, p))(theta)
 
 
-def setup(t_end: float, dtype: str = "float32"):
-    """``(f, model, history0, theta)`` of the benchmark run."""
+def setup(t_end: float, mode: str, dtype: str = "float32"):
+    """``(f, model, history0, theta)`` of the benchmark run; ``f`` for reverse mode if ``mode`` is ``"reverse"``."""
     sim = jaxpd.crack_speed(1, t_end=t_end, dtype=dtype)
     t_start, t_stop = min(WINDOW[0], t_end / 2), min(WINDOW[1], t_end)
-    f, model, history0 = speed_function(sim, SigmoidBreaking(tau=0.05), t_start, t_stop)
+    snapshots = SNAPSHOTS if mode == "reverse" else None
+    f, model, history0 = speed_function(sim, SigmoidBreaking(tau=0.05), t_start, t_stop, snapshots=snapshots)
     return f, model, history0, nominal_theta(sim)
 
 
@@ -61,7 +63,7 @@ def compiled_bytes(fn, *args) -> tuple[int, object]:
 
 def measure(mode: str, t_end: float, repeats: int) -> dict:
     """Bytes, compile time and median wall time (s) of ``mode``."""
-    f, model, history0, theta = setup(t_end)
+    f, model, history0, theta = setup(t_end, mode)
     t0 = time.perf_counter()
     nbytes, compiled = compiled_bytes(mode_function(f, mode), model, history0, theta)
     compile_s = time.perf_counter() - t0
@@ -90,7 +92,8 @@ def main(argv=None) -> None:
         measure(args.child, args.t_end, 1)
         print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
         return
-    report = dict(case=1, t_end_s=args.t_end, n_steps=round(args.t_end / 25e-9), device=str(jax.devices()[0]))
+    report = dict(case=1, t_end_s=args.t_end, n_steps=round(args.t_end / 25e-9), snapshots=SNAPSHOTS,
+                  device=str(jax.devices()[0]))
     for mode in MODES:
         report[mode] = measure(mode, args.t_end, args.repeats)
         report[mode]["peak_rss_bytes"] = peak_rss(mode, args.t_end)

@@ -48,12 +48,13 @@ def test_calibrate_stops_once_below_tolerance():
         calibrate(sim, target, parameter="E", start=1.0)
 
 
-def _ratios(sim):
+def _ratios(sim, snapshots):
     f, model, history0 = speed_function(sim, SigmoidBreaking(tau=0.05), 2e-6, sim.n_steps * sim.dt)
+    binomial = speed_function(sim, SigmoidBreaking(tau=0.05), 2e-6, sim.n_steps * sim.dt, snapshots=snapshots)[0]
     theta = nominal_theta(sim)
     tangent = jnp.zeros_like(theta).at[0].set(theta[0])
     modes = dict(plain=f, forward=lambda m, h, p: jax.jvp(lambda q: f(m, h, q), (p,), (tangent,)),
-                 reverse=lambda m, h, p: jax.value_and_grad(lambda q: f(m, h, q))(p))
+                 reverse=lambda m, h, p: jax.value_and_grad(lambda q: binomial(m, h, q))(p))
     nbytes = {}
     for name, fn in modes.items():
         mem = jax.jit(fn).lower(model, history0, theta).compile().memory_analysis()
@@ -62,12 +63,12 @@ def _ratios(sim):
 
 
 def test_gradient_memory_ratios():
-    """Forward mode ≤ 3× the plain run; checkpointed reverse mode ≤ 8× (7.0× for the full
-    1600-step case 1 run of scripts/bench_gradients.py; the 4× asked for is not met)."""
+    """Forward mode ≤ 3× the plain run; reverse mode with 8 binomial snapshots ≤ 4× (3.6× here
+    and for the full 1600-step case 1 run of scripts/bench_gradients.py)."""
     sim = jaxpd.crack_speed(1, horizon=2e-3, t_end=8e-6, dump_interval=2e-6)  # 320 steps, 6 offsets
-    forward, reverse = _ratios(sim)
+    forward, reverse = _ratios(sim, snapshots=8)
     assert forward <= 3.0
-    assert reverse <= 8.0
+    assert reverse <= 4.0
 
 
 @pytest.mark.slow

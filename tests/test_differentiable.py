@@ -9,7 +9,8 @@ import jaxpd
 from jaxpd.breaking import HardBreaking, SigmoidBreaking, StraightThroughBreaking
 from jaxpd.calibrate import dump_times, nominal_theta, speed_function, with_rule
 from jaxpd.differentiable import (
-    checkpoint_levels, damage, observe_run, reach_time, soft_tip_x, tip_observable, window_slope, with_parameters,
+    ADJOINT, ADVANCE, RESTORE, STORE, _sweeps, checkpoint_levels, damage, observe_run, observe_run_reverse, reach_time,
+    revolve_schedule, soft_tip_x, tip_observable, window_slope, with_parameters,
 )
 from jaxpd.integrate import initial_state
 from jaxpd.observe import crack_state
@@ -107,6 +108,44 @@ def test_checkpoint_levels():
         assert int(np.prod(checkpoint_levels(n))) == n
 
 
+def _replay(n_steps, snapshots):
+    """Run ``revolve_schedule`` on step indices: the adjoints' order and the runs of each step."""
+    stores, actions = revolve_schedule(n_steps, snapshots)
+    slots = {int(slot): i for i, slot in enumerate(stores) if slot >= 0}
+    assert stores[0] == 0 and len(slots) == np.count_nonzero(stores >= 0)
+    runs, here, adjoints = np.ones(n_steps, int), None, []
+    for kind, arg in actions:
+        if kind == ADVANCE:
+            runs[here] += 1
+            here += 1
+        elif kind == STORE:
+            slots[int(arg)] = here
+        elif kind == RESTORE:
+            here = slots[int(arg)]
+        else:
+            assert kind == ADJOINT and arg == here  # the adjoint of step i needs state i in hand
+            adjoints.append(int(arg))
+    assert set(slots) <= set(range(snapshots))
+    return adjoints, runs
+
+
+# one snapshot reruns quadratically: its 1600-step schedule is left out
+@pytest.mark.parametrize("n_steps, snapshots", [(n, s) for n in (1, 2, 7, 80, 1600) for s in (1, 2, 3, 8)
+                                                if not (s == 1 and n > 80)])
+def test_revolve_schedule_reverses_every_step_within_its_sweeps(n_steps, snapshots):
+    adjoints, runs = _replay(n_steps, snapshots)
+    assert adjoints == list(range(n_steps - 1, -1, -1))
+    bound = n_steps if snapshots == 1 else _sweeps(n_steps, snapshots - 1) + 1
+    assert runs.max() <= bound
+
+
+def test_revolve_schedule_for_the_benchmark():
+    _, runs = _replay(1600, 8)
+    assert runs.max() == 6 and runs.sum() / 1600 < 5.3  # 7 free slots: C(13, 6) = 1716 >= 1600
+    with pytest.raises(ValueError, match="snapshots"):
+        revolve_schedule(10, 0)
+
+
 @pytest.fixture(scope="module")
 def relaxed64():
     """Soda-lime case 1, float64, 16 µs, sigmoid breaking: ``(f, model, history0, theta)`` with
@@ -136,7 +175,36 @@ def test_jvp_matches_central_differences(x64, relaxed64):
 
 def test_forward_and_reverse_mode_agree(x64, relaxed64):
     f, model, history0, theta = relaxed64
-    grad = jax.jit(jax.grad(f, argnums=2))(model, history0, theta)
     jac = jax.jit(jax.jacfwd(f, argnums=2))(model, history0, theta)
-    print("reverse vs forward, relative:", np.abs((grad - jac) / jac))
+    grad = jax.jit(jax.grad(f, argnums=2))(model, history0, theta)  # nested checkpointed scans
+    print("reverse (nested) vs forward, relative:", np.abs((grad - jac) / jac))
     np.testing.assert_allclose(grad * theta, jac * theta, rtol=1e-6)
+    sim = jaxpd.crack_speed(1, dtype="float64", t_end=16e-6)
+    binomial = speed_function(sim, SigmoidBreaking(tau=0.05), 6e-6, 16e-6, snapshots=3)[0]
+    value, grad = jax.jit(jax.value_and_grad(binomial, argnums=2))(model, history0, theta)
+    print("reverse (binomial, 3 snapshots) vs forward, relative:", np.abs((grad - jac) / jac))
+    assert float(value) == pytest.approx(float(f(model, history0, theta)), rel=1e-12)
+    np.testing.assert_allclose(grad * theta, jac * theta, rtol=1e-6)
+
+
+def test_binomial_reverse_mode_differentiates_the_initial_history(x64):
+    sim = jaxpd.crack_speed(1, dtype="float64", t_end=4e-6)
+    rule = SigmoidBreaking(tau=0.05)
+    model, history0 = with_rule(sim, rule)
+    n_dumps = sim.n_steps // sim.dump_every
+
+    def observe(m, state):  # total damage: it moves with every bond's history
+        return jnp.sum(damage(m, state.bonds))
+
+    def totals(h, snapshots):
+        if snapshots is None:
+            return observe_run(model, initial_state(model, h), sim.dt, n_dumps, sim.dump_every, observe)
+        return observe_run_reverse(model, h, sim.dt, n_dumps, sim.dump_every, observe, snapshots=snapshots)
+
+    direction = jnp.asarray(np.random.default_rng(0).uniform(0.0, float(model.pd.s_c), history0.shape))
+    history = history0 + direction  # s_max in (0, s_c): the sigmoid is not saturated
+    weights = jnp.arange(n_dumps + 1.0)
+    slope = jax.jvp(lambda h: weights @ totals(h, None), (history,), (direction,))[1]
+    grad = jax.grad(lambda h: weights @ totals(h, 4))(history)
+    assert abs(float(slope)) > 1.0
+    assert float(jnp.vdot(grad, direction)) == pytest.approx(float(slope), rel=1e-6)
