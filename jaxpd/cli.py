@@ -42,7 +42,7 @@ def _positive_int(name):
 
 
 #: ``jaxpd sweep`` studies: the two built-in convergence studies and the case options to vary.
-SWEEP_STUDIES = ("delta", "m", "load", "G_c", "s_c", "dt", "horizon")
+SWEEP_STUDIES = ("delta", "m", "load", "G_c", "s_c", "dt", "horizon", "material")
 
 
 def _non_negative_int(text):
@@ -113,7 +113,8 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--out", default=None, help="image file (default FILE.png)")
     w = sub.add_parser("sweep", help="run a study (many runs as one vmapped program) into one HDF5 file")
     w.add_argument("study", choices=list(SWEEP_STUDIES),
-                   help="delta: paper cases 1-3 (m = 4); m: delta = m*dx at fixed --dx; or a case option to vary")
+                   help="delta: paper cases 1-3 (m = 4); m: delta = m*dx at fixed --dx; or a case option to vary "
+                        "(material: preset names)")
     w.add_argument("name", metavar="CASE", choices=sorted(CASES), help=f"one of {', '.join(sorted(CASES))}")
     w.add_argument("--values", default=None,
                    help="comma-separated values: paper cases (delta, default 1,2,3), m (default 2,3,4,5), "
@@ -291,7 +292,7 @@ def _sweep_values(text: str | None, study: str) -> list:
         if study not in ("delta", "m"):
             raise ValueError(f"--values is required for a {study} sweep (comma-separated numbers)")
         return [1, 2, 3] if study == "delta" else [2, 3, 4, 5]
-    parse = int if study in ("delta", "m") else float
+    parse = int if study in ("delta", "m") else str.strip if study == "material" else float
     try:
         return [parse(v) for v in text.split(",") if v.strip()]
     except ValueError:

@@ -152,7 +152,7 @@ def _case_options(config: dict) -> dict:
                 horizon=config["horizon_m"], load=load, dt=dt, t_end=config["t_end_s"],
                 dump_interval=config["dump_every"] * dt, partial_volume=config["partial_volume"],
                 scheme=config["scheme"], allow_unstable=dt > config["stable_dt_s"], G_c=config.get("G_c_j_m2"),
-                s_c=config.get("s_c"))
+                s_c=config.get("s_c"), material=config.get("material"))
 
 
 def resume(path, sim: Simulation | None = None, *, progress: bool | None = None) -> Result:

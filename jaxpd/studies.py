@@ -32,7 +32,7 @@ class Study:
 
     def describe(self) -> dict:
         """The study as JSON-ready data (written to the sweep file)."""
-        return dict(study=self.name, case=self.case_name, parameter=self.parameter, values=list(self.values),
+        return dict(study=self.name, case=self.case_name, parameter=self.parameter, values=[v if isinstance(v, (int, float)) else _text(v) for v in self.values],
                     options={k: v for k, v in self.options.items() if isinstance(v, (str, int, float, bool))})
 
     def run(self, out=None, **sweep_options):
@@ -40,6 +40,11 @@ class Study:
         from jaxpd.sweeps import sweep
 
         return sweep(self.simulations, out, labels=self.labels, study=self.describe(), **sweep_options)
+
+
+def _text(value) -> str:
+    """A parameter value for a label: numbers in ``g`` format, materials by name."""
+    return f"{value:g}" if isinstance(value, (int, float)) else str(getattr(value, "name", value))
 
 
 def _values(values: Sequence, parameter: str) -> list:
@@ -76,5 +81,5 @@ def parameter_study(name: str, parameter: str, values: Sequence, **options) -> S
     values = _values(values, parameter)
     require(parameter not in options, f"{parameter} is the swept parameter; do not also fix it")
     sims = [get_case(name, **{parameter: v}, **options) for v in values]
-    labels = [f"{parameter}={v:g}" for v in values]
+    labels = [f"{parameter}={_text(v)}" for v in values]
     return Study(parameter, name, parameter, values, labels, sims, options)

@@ -134,10 +134,18 @@ def plan_buckets(sims: Sequence[Simulation], max_waste: float = 0.25) -> list[li
     return sorted((sorted(m) for _, m in buckets), key=lambda m: m[0])
 
 
-def _group_size(n_members: int, n_devices: int, batch_size: int | None) -> int:
-    """Members per vmapped group: ``batch_size`` (default all) rounded up to a multiple of the devices."""
-    size = n_members if batch_size is None else min(batch_size, n_members)
-    return n_devices * math.ceil(size / n_devices)
+def _group_size(n_members: int, devices, batch_size: int | None) -> int:
+    """Members per vmapped group, a multiple of the number of devices.
+
+    ``batch_size`` if given; by default the whole bucket on accelerators, and one member per
+    device on the CPU: there a vmapped group of 8 members measured 1.5× slower per member than
+    lone runs (XLA moves the member axis of the carried state and transposes it every step),
+    while members mapped one at a time inside the one program run as fast as lone runs.
+    """
+    n_devices = len(devices)
+    if batch_size is None:
+        batch_size = n_devices if all(d.platform == "cpu" for d in devices) else n_members
+    return n_devices * math.ceil(min(batch_size, n_members) / n_devices)
 
 
 class _Bucket:
@@ -210,7 +218,8 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
     - ``out``: HDF5 file (one group per member, see :mod:`jaxpd.sweep_io`), or None.
     - ``labels``: a name per member (default ``"<case>[k]"``).
     - ``batch_size``: members vmapped together (bounds the working memory; default: a whole
-      bucket); the groups of a bucket run one after another inside its program (``lax.map``).
+      bucket on accelerators, one member per device on the CPU, where that is fastest); the
+      groups of a bucket run one after another inside its program (``lax.map``).
     - ``max_waste``: padding allowed per bucket, as a fraction of its members' own work (≥ 0).
     - ``devices``: devices to shard the members over (default: all); works unchanged on one.
     - ``progress``: progress bar (default: when stderr is a terminal); ``study``: description
@@ -237,7 +246,7 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
     try:
         for b, members in enumerate(plan):
             t0 = time.perf_counter()
-            group = _group_size(len(members), mesh.devices.size, batch_size)
+            group = _group_size(len(members), list(mesh.devices.flat), batch_size)
             bucket = _Bucket([sims[k] for k in members], group, mesh)
             records = _run_bucket(bucket, members, writer, bar)
             wall = time.perf_counter() - t0

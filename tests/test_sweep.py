@@ -36,8 +36,8 @@ def _same_run(member, alone):
 
 def test_vmapped_member_equals_lone_run_float64(x64):
     sims = [jaxpd.branching(1, load=load, t_end=T_END, dtype="float64") for load in (11e6, 12e6, 13e6)]
-    result = sweep(sims, progress=False)
-    assert [b["members"] for b in result.buckets] == [[0, 1, 2]]
+    result = sweep(sims, batch_size=3, progress=False)
+    assert [b["members"] for b in result.buckets] == [[0, 1, 2]] and result.buckets[0]["group_size"] == 3
     alone = _alone(sims[1])
     assert alone.summary["tip_x_m"][0] > 60e-3  # the crack has grown: the comparison means something
     _same_run(result.members[1], alone)
@@ -64,7 +64,7 @@ def test_padding_to_a_larger_capacity_is_exact(x64):
 
 def test_mixed_horizons_in_one_bucket_equal_lone_runs(x64):
     sims = [jaxpd.branching(1, dx=1e-3, horizon=h, t_end=T_END, dtype="float64") for h in (3e-3, 4e-3)]
-    result = sweep(sims, max_waste=10.0, progress=False)
+    result = sweep(sims, max_waste=10.0, batch_size=2, progress=False)
     assert result.buckets[0]["members"] == [0, 1]
     assert result.buckets[0]["capacity"]["n_offsets"] == sims[1].model.pd.bonds.n_offsets
     _same_run(result.members[0], _alone(sims[0]))
@@ -72,7 +72,7 @@ def test_mixed_horizons_in_one_bucket_equal_lone_runs(x64):
 
 def test_coupled_members_equal_lone_runs(x64):
     sims = [jaxpd.crack_speed(1, model="coupled", load=load, t_end=T_END, dtype="float64") for load in (13e6, 14e6)]
-    result = sweep(sims, progress=False)
+    result = sweep(sims, batch_size=2, progress=False)
     assert len(result.buckets) == 1 and result.buckets[0]["capacity"] is None  # same shapes, no padding
     alone = _alone(sims[1])
     member = result.members[1]
@@ -84,7 +84,7 @@ def test_coupled_members_equal_lone_runs(x64):
 
 def test_float32_members_match_lone_runs():
     sims = [jaxpd.branching(1, load=load) for load in (12e6, 13e6)]
-    result = sweep(sims, progress=False)
+    result = sweep(sims, batch_size=2, progress=False)
     for member, sim in zip(result.members, sims):
         alone = _alone(sim)
         assert alone.summary["branch_x_m"] is not None
@@ -97,7 +97,7 @@ def test_unstable_member_fails_alone(x64):
     bad = jaxpd.branching(1, t_end=good[0].n_steps * dt, dt=dt, dump_interval=good[0].dump_every * dt,
                           allow_unstable=True, dtype="float64")
     assert bad.n_steps == good[0].n_steps
-    result = sweep([good[0], bad, good[1]], max_waste=10.0, progress=False)
+    result = sweep([good[0], bad, good[1]], max_waste=10.0, batch_size=3, progress=False)
     assert len(result.buckets) == 1  # the failure is isolated inside one vmapped program
     failed = result.members[1]
     assert failed.status == "failed" and 0 < failed.failed_step < good[0].dump_every
@@ -115,11 +115,12 @@ import jaxpd
 from jaxpd.sweeps import sweep
 assert len(jax.devices()) == 2, jax.devices()
 sims = [jaxpd.branching(1, load=l, t_end=16e-6, dtype="float64") for l in (11e6, 12e6, 13e6)]
-both = sweep(sims, progress=False)
-one = sweep(sims, devices=jax.devices()[:1], progress=False)
+both = sweep(sims, batch_size=4, progress=False)
+one = sweep(sims, devices=jax.devices()[:1], batch_size=3, progress=False)
+default = sweep(sims, progress=False)
 same = all(np.array_equal(a.damage, b.damage) and np.array_equal(np.asarray(a.state.u), np.asarray(b.state.u))
            for a, b in zip(both.members, one.members))
-print(json.dumps(dict(same=bool(same), groups=[b["group_size"] for b in both.buckets],
+print(json.dumps(dict(same=bool(same), groups=[b["group_size"] for b in both.buckets + default.buckets],
                       grown=max(float(m.damage[-1].max()) for m in both.members))))
 """
 
@@ -128,7 +129,7 @@ def test_sharded_over_two_fake_devices_equals_unsharded():
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
     out = subprocess.run([sys.executable, "-c", _SHARDED], env=env, capture_output=True, text=True, check=True)
     report = json.loads(out.stdout.strip().splitlines()[-1])
-    assert report["groups"] == [4]  # three members padded to a multiple of the two devices
+    assert report["groups"] == [4, 2]  # a multiple of the two devices; by default one member per CPU device
     assert report["grown"] > 0.5
     assert report["same"]
 
@@ -167,6 +168,16 @@ def test_sweep_file_and_table(tmp_path):
         jaxpd.read(out)
 
 
+def test_materials_share_a_bucket(x64):
+    study = parameter_study("branching", "material", ["duran50", "soda_lime"], t_end=T_END, dtype="float64")
+    assert study.labels == ["material=duran50", "material=soda_lime"]
+    result = study.run(batch_size=2, progress=False)
+    assert len(result.buckets) == 1
+    assert [m.simulation.config["material"] for m in result.members] == ["duran50", "soda_lime"]
+    _same_run(result.members[1], _alone(study.simulations[1]))
+    assert result.members[0].summary["tip_x_m"] != result.members[1].summary["tip_x_m"]
+
+
 def test_bad_sweep_input():
     sim = jaxpd.branching(1, t_end=1e-6)
     with pytest.raises(ValueError, match="batch_size must be an integer >= 1"):
@@ -179,15 +190,19 @@ def test_bad_sweep_input():
         parameter_study("branching", "colour", [1])
     with pytest.raises(ValueError, match="at least one member"):
         sweep([])
+    with pytest.raises(ValueError, match="material must be one of"):
+        parameter_study("branching", "material", ["glass"])
 
 
 def test_batch_size_bounds_groups_and_keeps_results(x64):
     sims = [jaxpd.branching(1, load=load, t_end=8e-6, dtype="float64") for load in (11e6, 12e6, 13e6)]
-    whole = sweep(sims, progress=False)
+    whole = sweep(sims, batch_size=3, progress=False)
     grouped = sweep(sims, batch_size=2, progress=False)
-    assert grouped.buckets[0]["group_size"] == 2
-    for a, b in zip(whole.members, grouped.members):
+    single = sweep(sims, progress=False)
+    assert [r.buckets[0]["group_size"] for r in (whole, grouped, single)] == [3, 2, 1]
+    for a, b, c in zip(whole.members, grouped.members, single.members):
         np.testing.assert_array_equal(np.asarray(a.state.u), np.asarray(b.state.u))
+        np.testing.assert_array_equal(np.asarray(a.state.u), np.asarray(c.state.u))
 
 
 def test_sweep_command(tmp_path):
