@@ -40,13 +40,14 @@ def structure(tree) -> tuple:
 
 
 def stack(trees, group_size: int):
-    """Stack trees of one :func:`structure` into the ``(n_groups, group_size, ...)`` layout.
+    """Stack trees of one :func:`structure` into the ``(n_groups, group_size, ...)`` layout (host
+    numpy: stacking compiles nothing).
 
     ``len(trees)`` must be a multiple of ``group_size``.
     """
     n_groups = len(trees) // group_size
-    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]).reshape((n_groups, group_size)
-                                                                                    + jnp.shape(xs[0])), *trees)
+    return jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]).reshape((n_groups, group_size)
+                                                                                  + np.shape(xs[0])), *trees)
 
 
 def member(tree, index: int, group_size: int):

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import jax.numpy as jnp
 import numpy as np
 
 from jaxpd.checks import require
@@ -56,26 +55,30 @@ def union(capacities) -> Capacity:
     return Capacity(shape=shape, offsets=tuple(offsets))
 
 
-def _embed(array, capacity: Capacity, halo: int, offsets, fill):
-    """A per-bond array ``(n_off, ny+2P, nx+2P)`` placed in the capacity's ``(n_c, …)`` layout."""
+def _embed(array, capacity: Capacity, halo: int, offsets, fill) -> np.ndarray:
+    """A per-bond array ``(n_off, ny+2P, nx+2P)`` placed in the capacity's ``(n_c, …)`` layout
+    (host numpy, so that padding compiles nothing)."""
+    array = np.asarray(array)
     p_c = capacity.halo
     ny, nx = capacity.shape
     shift = p_c - halo
-    out = jnp.full((len(capacity.offsets), ny + 2 * p_c, nx + 2 * p_c), fill, array.dtype)
-    rows = [capacity.offsets.index(o) for o in offsets]
-    return out.at[np.asarray(rows), shift : shift + array.shape[1], shift : shift + array.shape[2]].set(array)
+    out = np.full((len(capacity.offsets), ny + 2 * p_c, nx + 2 * p_c), np.asarray(fill), array.dtype)
+    rows = np.asarray([capacity.offsets.index(o) for o in offsets])
+    out[rows, shift : shift + array.shape[1], shift : shift + array.shape[2]] = array
+    return out
 
 
-def _grid(field, capacity: Capacity, fill=0.0):
-    """A ``(..., ny, nx)`` nodal field padded at the top and right to the capacity shape."""
+def _grid(field, capacity: Capacity, fill=0.0) -> np.ndarray:
+    """A ``(..., ny, nx)`` nodal field padded at the top and right to the capacity shape (host numpy)."""
+    field = np.asarray(field)
     ny, nx = capacity.shape
     widths = [(0, 0)] * (field.ndim - 2) + [(0, ny - field.shape[-2]), (0, nx - field.shape[-1])]
-    return jnp.pad(field, widths, constant_values=fill)
+    return np.pad(field, widths, constant_values=fill)
 
 
 def broken_fill(rule, dtype):
     """The history value of a bond that starts broken under ``rule`` (a scalar array)."""
-    return rule.initial(jnp.zeros((), bool), dtype)
+    return np.asarray(rule.initial(np.zeros((), bool), dtype))
 
 
 def pad_model(model: Model, capacity: Capacity) -> Model:
@@ -93,9 +96,9 @@ def pad_model(model: Model, capacity: Capacity) -> Model:
     norm = np.hypot(off[:, 0], off[:, 1])
     own = np.asarray([capacity.offsets.index(o) for o in b.offsets])
     dtype = b.stiffness.dtype
-    unit = jnp.asarray(off / norm[:, None], dtype).at[own].set(b.unit)
-    length = jnp.asarray(norm * dx, dtype).at[own].set(b.length)
-    stiffness = jnp.zeros(len(capacity.offsets), dtype).at[own].set(b.stiffness)
+    unit, length = (off / norm[:, None]).astype(dtype), (norm * dx).astype(dtype)
+    stiffness = np.zeros(len(capacity.offsets), dtype)
+    unit[own], length[own], stiffness[own] = np.asarray(b.unit), np.asarray(b.length), np.asarray(b.stiffness)
     bonds = dataclasses.replace(
         b, offsets=capacity.offsets, halo=capacity.halo, unit=unit, length=length, stiffness=stiffness,
         family=_embed(b.family, capacity, b.halo, b.offsets, False),
@@ -130,7 +133,7 @@ def unpad_state(state: State, model: Model, capacity: Capacity) -> State:
     shift = capacity.halo - b.halo
     rows = np.asarray([capacity.offsets.index(o) for o in b.offsets])
     ny, nx = b.family.shape[1:]
-    bonds = state.bonds[rows, shift : shift + ny, shift : shift + nx]
+    bonds = np.asarray(state.bonds)[rows, shift : shift + ny, shift : shift + nx]
     shape = model.lattice.shape
     return dataclasses.replace(state, u=crop(state.u, shape), v=crop(state.v, shape), a=crop(state.a, shape),
                                bonds=bonds)

@@ -1,15 +1,16 @@
 """Sweeps vs lone runs, measured in the same invocation.
 
 1. ``loads``: 8 same-shape members (branching plate, paper case 2, loads 10–17 MPa) as one
-   vmapped sweep vs the same 8 run one after another with ``jaxpd.run`` (one process each way;
-   the lone runs share one compiled program).
+   sweep program (``sweep``: the default grouping, one member per device on the CPU;
+   ``sweep_vmap8``: all 8 vmapped in one group) vs the same 8 run one after another with
+   ``jaxpd.run`` (one process each way; the lone runs share one compiled program).
 2. ``delta``: the mixed-shape δ-study (cases 1–3, buckets by padded size) vs the sum of its
    members run alone, one after another.
 
 Each way runs in a fresh process, ``--repeats`` times, alternating; walls include compilation
 and the host loop (dumps every 2 µs, summaries), not the model builds. Prints, as its last line,
-one JSON object: median walls (s), ``loads_speedup`` = sequential / vmapped (target ≥ 1.0 on
-a 2-core CPU), ``delta_cost_ratio`` = sweep / sum of lone runs (target ≤ 1.3), and the peak RSS
+one JSON object: median walls (s), ``loads_speedup`` = sequential / sweep (target ≥ 1.0 on
+a 2-core CPU) and ``loads_vmap8_speedup`` for the group of 8, ``delta_cost_ratio`` = sweep / sum of lone runs (target ≤ 1.3), and the peak RSS
 (MB) of every way.
 
     python scripts/bench_sweep.py [--repeats 3] [--t-end 46e-6] [--dtype float32]
@@ -37,8 +38,8 @@ if study == "loads":
 else:
     members = delta_study("branching", dtype=dtype, t_end=t_end)
 t0 = time.perf_counter()
-if way == "sweep":
-    result = members.run(progress=False)
+if way.startswith("sweep"):
+    result = members.run(progress=False, batch_size=8 if way == "sweep_vmap8" else None)
     ok = all(m.status == "ok" for m in result.members)
     n_buckets = len(result.buckets)
 else:
@@ -50,7 +51,7 @@ print(json.dumps(dict(wall_s=wall, n_programs=n_buckets,
                       peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)))
 """
 
-WAYS = (("loads", "sweep"), ("loads", "alone"), ("delta", "sweep"), ("delta", "alone"))
+WAYS = (("loads", "sweep"), ("loads", "sweep_vmap8"), ("loads", "alone"), ("delta", "sweep"), ("delta", "alone"))
 
 
 def main() -> None:
@@ -74,6 +75,7 @@ def main() -> None:
         row[f"{study}_{way}_peak_rss_mb"] = max(r["peak_rss_mb"] for r in runs[(study, way)])
     row["delta_sweep_programs"] = runs[("delta", "sweep")][0]["n_programs"]
     row["loads_speedup"] = row["loads_alone_wall_s"] / row["loads_sweep_wall_s"]
+    row["loads_vmap8_speedup"] = row["loads_alone_wall_s"] / row["loads_sweep_vmap8_wall_s"]
     row["delta_cost_ratio"] = row["delta_sweep_wall_s"] / row["delta_alone_wall_s"]
     print(json.dumps(row))
 
