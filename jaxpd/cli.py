@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 EXIT_USAGE = 2
@@ -129,6 +130,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="members vmapped together (bounds memory; default: a whole bucket)")
     w.add_argument("--max-waste", type=_number("--max-waste"), default=0.25,
                    help="padding allowed per bucket, as a fraction of its members' work (default 0.25)")
+    w.add_argument("--cpu-devices", type=_positive_int("--cpu-devices"), default=os.cpu_count() or 1,
+                   help="split the CPU into this many XLA devices, so members run in parallel on its cores "
+                        "(default: the number of cores; no effect on accelerators)")
     w.add_argument("--out", default=None, help="output HDF5 file (default jaxpd_sweep_STUDY_CASE.h5)")
     w.add_argument("--quiet", action="store_true", help="no progress bar")
     w.add_argument("--json", action="store_true", help="print the table as JSON")
@@ -300,7 +304,16 @@ def _sweep_values(text: str | None, study: str) -> list:
         raise ValueError(f"--values must be comma-separated {kind}, got {text!r}") from None
 
 
+def _split_cpu(n_devices: int) -> None:
+    """Ask XLA for ``n_devices`` host devices (takes effect only before JAX starts its backend;
+    an ``XLA_FLAGS`` setting of the user's wins)."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if n_devices > 1 and "xla_force_host_platform_device_count" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n_devices}".strip()
+
+
 def _sweep(args) -> int:
+    _split_cpu(args.cpu_devices)
     import jax
 
     from jaxpd.studies import delta_study, m_study, parameter_study
@@ -327,7 +340,8 @@ def _sweep(args) -> int:
         print(json.dumps(dict(out=out, wall_s=result.wall_s, members=table)))
     else:
         print(format_table(table))
-        print(f"wrote {out} ({len(table)} members, {len(result.buckets)} buckets, {result.wall_s:.1f} s)")
+        print(f"wrote {out} ({len(table)} members, {len(result.buckets)} buckets, {len(jax.devices())} devices, "
+              f"{result.wall_s:.1f} s)")
     return 0 if all(r["status"] == "ok" for r in table) else EXIT_UNSTABLE
 
 

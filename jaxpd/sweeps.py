@@ -221,7 +221,8 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
       bucket on accelerators, one member per device on the CPU, where that is fastest); the
       groups of a bucket run one after another inside its program (``lax.map``).
     - ``max_waste``: padding allowed per bucket, as a fraction of its members' own work (≥ 0).
-    - ``devices``: devices to shard the members over (default: all); works unchanged on one.
+    - ``devices``: devices to shard the members over (default: all; a bucket uses at most one
+      per member); works unchanged on one.
     - ``progress``: progress bar (default: when stderr is a terminal); ``study``: description
       written to ``out``.
 
@@ -236,7 +237,7 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
         require(s.scheme == "explicit", f"sweep members must use the explicit scheme; member {k} uses {s.scheme!r}")
     require(batch_size is None or (isinstance(batch_size, int) and batch_size >= 1),
             f"batch_size must be an integer >= 1, got {batch_size!r}")
-    mesh = batch.mesh(devices)
+    devices = list(jax.devices() if devices is None else devices)
     writer = _writer(out, sims, labels, study)
     plan = plan_buckets(sims, max_waste)
     results: list[MemberResult | None] = [None] * len(sims)
@@ -246,7 +247,9 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
     try:
         for b, members in enumerate(plan):
             t0 = time.perf_counter()
-            group = _group_size(len(members), list(mesh.devices.flat), batch_size)
+            used = devices[: min(len(devices), len(members))]  # a lone member is not copied onto idle devices
+            mesh = batch.mesh(used)
+            group = _group_size(len(members), used, batch_size)
             bucket = _Bucket([sims[k] for k in members], group, mesh)
             records = _run_bucket(bucket, members, writer, bar)
             wall = time.perf_counter() - t0

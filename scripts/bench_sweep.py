@@ -2,10 +2,11 @@
 
 1. ``loads``: 8 same-shape members (branching plate, paper case 2, loads 10–17 MPa) as one
    sweep program (``sweep``: the default grouping, one member per device on the CPU;
-   ``sweep_vmap8``: all 8 vmapped in one group) vs the same 8 run one after another with
+   ``sweep_2cpu``: the same with the CPU split into two XLA devices, as ``jaxpd sweep`` does on
+   a 2-core machine; ``sweep_vmap8``: all 8 vmapped in one group) vs the same 8 run one after another with
    ``jaxpd.run`` (one process each way; the lone runs share one compiled program).
-2. ``delta``: the mixed-shape δ-study (cases 1–3, buckets by padded size) vs the sum of its
-   members run alone, one after another.
+2. ``delta``: the mixed-shape δ-study (cases 1–3, buckets by padded size; one and two CPU
+   devices) vs the sum of its members run alone, one after another.
 
 Each way runs in a fresh process, ``--repeats`` times, alternating; walls include compilation
 and the host loop (dumps every 2 µs, summaries), not the model builds. Prints, as its last line,
@@ -26,9 +27,11 @@ import sys
 from _bench import measure
 
 WORKER = r"""
-import json, resource, sys, time
-import jax
+import json, os, resource, sys, time
 study, way, dtype, t_end = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4])
+if way == "sweep_2cpu":
+    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+import jax
 if dtype == "float64":
     jax.config.update("jax_enable_x64", True)
 import jaxpd
@@ -51,7 +54,8 @@ print(json.dumps(dict(wall_s=wall, n_programs=n_buckets,
                       peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)))
 """
 
-WAYS = (("loads", "sweep"), ("loads", "sweep_vmap8"), ("loads", "alone"), ("delta", "sweep"), ("delta", "alone"))
+WAYS = (("loads", "sweep"), ("loads", "sweep_2cpu"), ("loads", "sweep_vmap8"), ("loads", "alone"), ("delta", "sweep"),
+        ("delta", "sweep_2cpu"), ("delta", "alone"))
 
 
 def main() -> None:
@@ -76,6 +80,8 @@ def main() -> None:
     row["delta_sweep_programs"] = runs[("delta", "sweep")][0]["n_programs"]
     row["loads_speedup"] = row["loads_alone_wall_s"] / row["loads_sweep_wall_s"]
     row["loads_vmap8_speedup"] = row["loads_alone_wall_s"] / row["loads_sweep_vmap8_wall_s"]
+    row["loads_2cpu_speedup"] = row["loads_alone_wall_s"] / row["loads_sweep_2cpu_wall_s"]
+    row["delta_2cpu_cost_ratio"] = row["delta_sweep_2cpu_wall_s"] / row["delta_alone_wall_s"]
     row["delta_cost_ratio"] = row["delta_sweep_wall_s"] / row["delta_alone_wall_s"]
     print(json.dumps(row))
 
