@@ -55,7 +55,8 @@ def _plate(default_material, name, *, case, dx, horizon, load, t_end, dt, dump_i
         no_fail=lattice.near_edges(horizon, ("bottom", "top")), load=load_field, partial_volume=partial_volume, s_c=s_c,
     )
     config = dict(case=name, paper_case=case, model=model, material=material.name, dx_m=dx, horizon_m=horizon,
-                  load_pa=load, partial_volume=partial_volume, G_c_j_m2=float(material.G_c), s_c=s_c, notch=[list(notch.start), list(notch.end)],
+                  load_pa=load, partial_volume=partial_volume, G_c_j_m2=float(material.G_c), s_c=s_c,
+                  notch=[list(notch.start), list(notch.end)],
                   plate_m=[lattice.length, lattice.height], thickness_m=lattice.thickness)
     return make_simulation(name, built, history, dt=dt, t_end=t_end, dump_interval=dump_interval,
                            cracks=(notch,), config=config, allow_unstable=allow_unstable, scheme=scheme)

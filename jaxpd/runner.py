@@ -32,7 +32,8 @@ class InstabilityError(RuntimeError):
     def __init__(self, step: int, dt: float):
         self.step = step
         super().__init__(
-            f"run became unstable (a speed reached the bar wave speed sqrt(E/rho)) at step {step} (t = {step * dt:.4g} s); "
+            f"run became unstable (a speed reached the bar wave speed sqrt(E/rho)) at step {step} "
+            f"(t = {step * dt:.4g} s); "
             "reduce dt below the stable step"
         )
 

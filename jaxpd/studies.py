@@ -32,7 +32,8 @@ class Study:
 
     def describe(self) -> dict:
         """The study as JSON-ready data (written to the sweep file)."""
-        return dict(study=self.name, case=self.case_name, parameter=self.parameter, values=[v if isinstance(v, (int, float)) else _text(v) for v in self.values],
+        values = [v if isinstance(v, (int, float)) else _text(v) for v in self.values]
+        return dict(study=self.name, case=self.case_name, parameter=self.parameter, values=values,
                     options={k: v for k, v in self.options.items() if isinstance(v, (str, int, float, bool))})
 
     def run(self, out=None, **sweep_options):

@@ -209,7 +209,8 @@ class _Bucket:
 
 
 def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None = None, batch_size: int | None = None,
-          max_waste: float = 0.25, devices=None, progress: bool | None = None, study: dict | None = None) -> SweepResult:
+          max_waste: float = 0.25, devices=None, progress: bool | None = None,
+          study: dict | None = None) -> SweepResult:
     """Run ``sims`` as batched programs; one result per member, in order.
 
     **Arguments**
@@ -254,8 +255,8 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
             records = _run_bucket(bucket, members, writer, bar)
             wall = time.perf_counter() - t0
             cap = bucket.capacity
-            buckets.append(dict(members=members, group_size=group, wall_s=wall,
-                                capacity=None if cap is None else dict(shape=list(cap.shape), n_offsets=len(cap.offsets))))
+            capacity = None if cap is None else dict(shape=list(cap.shape), n_offsets=len(cap.offsets))
+            buckets.append(dict(members=members, group_size=group, devices=len(used), wall_s=wall, capacity=capacity))
             for j, k in enumerate(members):
                 results[k] = _member_result(sims[k], labels[k], bucket, j, records[j], b, wall / len(members))
                 if writer is not None:

@@ -11,7 +11,8 @@
 Each way runs in a fresh process, ``--repeats`` times, alternating; walls include compilation
 and the host loop (dumps every 2 µs, summaries), not the model builds. Prints, as its last line,
 one JSON object: median walls (s), ``loads_speedup`` = sequential / sweep (target ≥ 1.0 on
-a 2-core CPU) and ``loads_vmap8_speedup`` for the group of 8, ``delta_cost_ratio`` = sweep / sum of lone runs (target ≤ 1.3), and the peak RSS
+a 2-core CPU), ``loads_2cpu_speedup`` and ``loads_vmap8_speedup`` likewise, ``delta_cost_ratio`` =
+sweep / sum of lone runs (target ≤ 1.3), ``delta_2cpu_cost_ratio``, and the peak RSS
 (MB) of every way.
 
     python scripts/bench_sweep.py [--repeats 3] [--t-end 46e-6] [--dtype float32]
