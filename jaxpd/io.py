@@ -53,6 +53,8 @@ from jaxpd._version import __version__
 from jaxpd.geometry import Lattice, Segment
 
 FORMAT = "jaxpd"
+#: Format attribute of a sweep file (:mod:`jaxpd.sweep_io`).
+SWEEP_FORMAT = "jaxpd-sweep"
 #: Region ids written per node.
 REGIONS = {"pd": 0, "xfe": 1, "coupling_pd": 2, "coupling_xfe": 3}
 #: Precision of the dumped damage fields (φ in [0, 1]).
@@ -201,7 +203,7 @@ def _open(path) -> h5py.File:
     """``path`` opened read-only without file locking; ValueError unless it is a jaxpd run file."""
     f = open_readonly(path)
     if f.attrs.get("format") != FORMAT or "dumps" not in f or "lattice" not in f:
-        hint = " (a sweep file: read it with jaxpd.read_sweep)" if f.attrs.get("format") == "jaxpd-sweep" else ""
+        hint = " (a sweep file: read it with jaxpd.read_sweep)" if f.attrs.get("format") == SWEEP_FORMAT else ""
         f.close()
         raise ValueError(f"file {path!s} is not a jaxpd output file (no jaxpd format attribute){hint}")
     return f

@@ -102,6 +102,18 @@ def summarize(times, damage, lattice, cracks, **extra) -> tuple[dict, list[Crack
     return summary, histories
 
 
+def summarize_simulation(sim: Simulation, times, damage, *, wall_s: float, status: str = "ok",
+                         **extra) -> tuple[dict, list[CrackHistory]]:
+    """:func:`summarize` of a run of ``sim``, with the simulation's and its model's facts
+    (case, dtype, steps, bond and node counts, scheme, Δt), ``wall_s`` (s), ``status`` and ``extra``."""
+    model = sim.model
+    return summarize(
+        times, damage, model.lattice, sim.cracks, case=sim.name, dtype=sim.dtype, n_steps=sim.n_steps,
+        n_bonds=model.n_bonds, n_pd_nodes=model.n_pd_nodes, n_xfe_nodes=model.n_xfe_nodes,
+        n_cut_elements=model.n_cut_elements, scheme=sim.scheme, wall_s=wall_s, **extra, dt_s=sim.dt, status=status,
+    )
+
+
 def _krylov_summary(krylov) -> dict:
     """Summary entries from BiCGSTAB totals ``(sum, steps, max)`` (none for the explicit scheme)."""
     total, count, largest = (int(k) for k in krylov)
@@ -200,7 +212,6 @@ def _loop(sim: Simulation, state: State, writer, dumps, *, checkpoint_every, wal
     is dumped first); ``wall`` (s) and ``krylov`` (BiCGSTAB sum, steps, max): totals so far.
     """
     model = sim.model
-    lattice = model.lattice
     times, damages, broken = dumps
     krylov = np.array(krylov, np.int64)
     if progress is None:
@@ -251,13 +262,8 @@ def _loop(sim: Simulation, state: State, writer, dumps, *, checkpoint_every, wal
             if bar is not None:
                 bar.update(chunk)
         jax.block_until_ready(state)
-        summary, histories = summarize(
-            np.asarray(times), np.stack(damages), lattice, sim.cracks, case=sim.name, dtype=sim.dtype,
-            n_steps=sim.n_steps, n_bonds=model.n_bonds, n_pd_nodes=model.n_pd_nodes, n_xfe_nodes=model.n_xfe_nodes,
-            n_cut_elements=model.n_cut_elements, scheme=sim.scheme, wall_s=wall + time.perf_counter() - start,
-            **_krylov_summary(krylov),
-            dt_s=sim.dt, status="ok",
-        )
+        summary, histories = summarize_simulation(sim, np.asarray(times), np.stack(damages),
+                                                  wall_s=wall + time.perf_counter() - start, **_krylov_summary(krylov))
         if writer is not None:
             writer.finish(summary)
     finally:

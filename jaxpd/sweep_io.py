@@ -20,9 +20,7 @@ import h5py
 import numpy as np
 
 from jaxpd._version import __version__
-from jaxpd.io import RunData, append_dump, create_run, open_readonly, read_run
-
-SWEEP_FORMAT = "jaxpd-sweep"
+from jaxpd.io import SWEEP_FORMAT, RunData, append_dump, create_run, open_readonly, read_run
 
 
 def _member_name(index: int) -> str:

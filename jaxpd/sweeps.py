@@ -23,7 +23,7 @@ from jaxpd import batch, padding
 from jaxpd.checks import require
 from jaxpd.io import DAMAGE_DTYPE
 from jaxpd.observe import CrackHistory
-from jaxpd.runner import summarize
+from jaxpd.runner import summarize_simulation
 from jaxpd.simulation import Simulation
 
 
@@ -322,15 +322,10 @@ def _member_result(sim: Simulation, label: str, bucket: _Bucket, j: int, records
     times = np.asarray([r[0] for r in records])
     damage = np.stack([r[1] for r in records])
     broken = np.asarray([r[2] for r in records])
-    model = sim.model
     failed = bucket.failed[j]
     status = "ok" if failed is None else "failed"
     extra = {} if failed is None else dict(failed_step=failed, failed_time_s=failed * sim.dt)
-    summary, histories = summarize(
-        times, damage, model.lattice, sim.cracks, case=sim.name, label=label, dtype=sim.dtype, n_steps=sim.n_steps,
-        n_bonds=model.n_bonds, n_pd_nodes=model.n_pd_nodes, n_xfe_nodes=model.n_xfe_nodes,
-        n_cut_elements=model.n_cut_elements, scheme=sim.scheme, wall_s=wall, dt_s=sim.dt, status=status, **extra,
-    )
+    summary, histories = summarize_simulation(sim, times, damage, wall_s=wall, status=status, label=label, **extra)
     return MemberResult(label=label, simulation=sim, status=status, failed_step=failed, times=times, damage=damage,
                         n_broken=broken, cracks=histories, summary=summary, state=bucket.final_state(j), bucket=b,
                         wall_s=wall)
