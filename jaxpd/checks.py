@@ -1,10 +1,21 @@
-"""Input validation: every failure is a ValueError that names the parameter and its range."""
+"""Input validation: every failure is a ValueError that names the parameter and its range; a
+value that jaxpd adjusts (rounded to whole steps, clamped) gives a :class:`JaxpdWarning`."""
 
 from __future__ import annotations
 
-import numbers
+import os
+import warnings
 
 import numpy as np
+
+
+class JaxpdWarning(UserWarning):
+    """jaxpd used a value other than the one given (and says which), or a result needs a caveat."""
+
+
+def warn(message: str) -> None:
+    """Issue ``message`` as a :class:`JaxpdWarning` (the ``jaxpd`` command prints it as one line)."""
+    warnings.warn(message, JaxpdWarning, stacklevel=3)
 
 
 def require(condition: bool, message: str) -> None:
@@ -13,28 +24,38 @@ def require(condition: bool, message: str) -> None:
         raise ValueError(message)
 
 
-def _concrete(value):
-    """The value as a numpy array, or None when it is a tracer (inside jit / vmap / grad)."""
-    if isinstance(value, numbers.Number):
-        return np.asarray(value)
+def _concrete(name: str, value, requirement: str):
+    """``value`` as a numpy array of numbers; None when it is a tracer (inside jit / vmap / grad:
+    nothing to check at trace time); ValueError "``name`` must be ``requirement``" otherwise."""
     try:
-        return np.asarray(value)
-    except Exception:  # jax tracers refuse conversion: nothing to check at trace time
+        arr = np.asarray(value)
+    except Exception:  # jax tracers refuse conversion
         return None
+    require(arr.dtype.kind in "iuf", f"{name} must be {requirement}, got {value!r} ({type(value).__name__})")
+    return arr
 
 
 def require_positive(name: str, value, unit: str = "") -> None:
     """``value > 0`` (elementwise) and finite."""
-    arr = _concrete(value)
+    suffix = f" {unit}" if unit else ""
+    arr = _concrete(name, value, f"a number > 0{suffix}")
     if arr is None:
         return
-    suffix = f" {unit}" if unit else ""
     require(bool(np.all(np.isfinite(arr)) and np.all(arr > 0)), f"{name} must be > 0{suffix}, got {value}")
+
+
+def require_finite(name: str, value, unit: str = "") -> None:
+    """``value`` is a finite number (elementwise)."""
+    requirement = f"a finite number ({unit})" if unit else "a finite number"
+    arr = _concrete(name, value, requirement)
+    if arr is None:
+        return
+    require(bool(np.all(np.isfinite(arr))), f"{name} must be {requirement}, got {value}")
 
 
 def require_range(name: str, value, low: float, high: float) -> None:
     """``low < value < high`` (elementwise, open interval)."""
-    arr = _concrete(value)
+    arr = _concrete(name, value, f"a number in ({low}, {high})")
     if arr is None:
         return
     require(
@@ -46,3 +67,53 @@ def require_range(name: str, value, low: float, high: float) -> None:
 def require_choice(name: str, value, choices) -> None:
     """``value`` is one of ``choices``."""
     require(value in choices, f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
+
+
+def require_shape(name: str, value, shape: tuple[int, ...]) -> None:
+    """``value`` is an array of shape ``shape`` (no broadcasting)."""
+    require(np.shape(value) == tuple(shape), f"{name} must have shape {tuple(shape)}, got {np.shape(value)}")
+
+
+def require_model_inputs(shape: tuple[int, int], *, no_fail=None, load=None, velocity_bc=None) -> None:
+    """The array arguments of a model builder fit a lattice of ``shape`` ``(ny, nx)``: ``no_fail``
+    ``(ny, nx)``; ``load`` ``(2, ny, nx)`` finite (N); ``velocity_bc`` a pair ``(mask, velocity)``
+    of ``(2, ny, nx)`` arrays, the velocity finite (m/s). Each may be None."""
+    vector = (2,) + tuple(shape)
+    if no_fail is not None:
+        require_shape("no_fail", no_fail, shape)
+    if load is not None:
+        require_shape("load", load, vector)
+        require_finite("load", load, "N")
+    if velocity_bc is not None:
+        require(isinstance(velocity_bc, tuple) and len(velocity_bc) == 2,
+                f"velocity_bc must be a pair (mask, velocity), got {type(velocity_bc).__name__}")
+        require_shape("velocity_bc mask", velocity_bc[0], vector)
+        require_shape("velocity_bc velocity", velocity_bc[1], vector)
+        require_finite("velocity_bc velocity", velocity_bc[1], "m/s")
+
+
+def available_memory() -> int | None:
+    """Memory (bytes) the host can still give this process: MemAvailable of /proc/meminfo, else
+    the free physical pages (``os.sysconf``); None if neither is known."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def require_memory(needed: float, what: str, hint: str) -> None:
+    """Refuse a build estimated to need ``needed`` bytes when the host has less available.
+
+    ``what``: the size that needs it (e.g. "4,000 nodes and 96,000 bonds"); ``hint``: what to change.
+    """
+    free = available_memory()
+    require(free is None or needed <= free,
+            f"{what} need about {needed / 1e9:.3g} GB of memory, more than the {(free or 0) / 1e9:.3g} GB "
+            f"available: {hint}")

@@ -1,18 +1,36 @@
-"""The ``jaxpd`` command: ``jaxpd run CASE ...``, ``jaxpd run --resume FILE.h5``, ``jaxpd info FILE.h5``."""
+"""The ``jaxpd`` command: ``jaxpd run CASE ...``, ``jaxpd run --resume FILE.h5``, ``jaxpd info FILE.h5``.
+
+Exit codes: 0 done; 2 bad input, or an output that would replace an existing file (without
+``--overwrite``), an input, or a file another process writes; 3 a run (or a sweep member)
+stopped unhealthy; 130 interrupted. Every error is one line on stderr, ``jaxpd: error: ...``;
+a value jaxpd adjusted or a caveat of a result is one line ``jaxpd: warning: ...``.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import re
 import sys
+import warnings
+
+from jaxpd.checks import JaxpdWarning, require
+from jaxpd.run.runner import MAX_CHECKPOINT_EVERY
 
 EXIT_USAGE = 2
 EXIT_UNSTABLE = 3
+EXIT_INTERRUPTED = 130
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (exit 2, no usage dump, no traceback)."""
+    """argparse with one-line errors (exit 2, no usage dump, no traceback), taking values that
+    start with a minus sign and a number (``--load -1e12``, ``--values -1,2``, ``--load -inf``)
+    as values rather than options."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-(\.?\d|inf|nan)", re.IGNORECASE)
 
     def error(self, message):
         self.exit(EXIT_USAGE, f"jaxpd: error: {message}\n")
@@ -46,14 +64,21 @@ def _positive_int(name):
 SWEEP_STUDIES = ("delta", "m", "load", "G_c", "s_c", "dt", "horizon", "material")
 
 
-def _non_negative_int(text):
+def _checkpoint_every(text):
     try:
         value = int(text)
     except ValueError:
         value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"--checkpoint-every must be an integer >= 0, got {text!r}")
+    if not 0 <= value <= MAX_CHECKPOINT_EVERY:
+        raise argparse.ArgumentTypeError(
+            f"--checkpoint-every must be an integer in [0, {MAX_CHECKPOINT_EVERY}], got {text!r}")
     return value
+
+
+def _overwrite(parser) -> None:
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace an existing output file (refused by default; never an input, nor a file "
+                             "another process is writing)")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -82,10 +107,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--allow-unstable", action="store_true", help="accept dt above the stable step")
     r.add_argument("--save-displacement", action="store_true", help="also dump displacement fields")
     r.add_argument("--out", default=None, help="output HDF5 file (default jaxpd_CASE.h5)")
-    r.add_argument("--checkpoint-every", type=_non_negative_int, default=1, metavar="K",
+    r.add_argument("--checkpoint-every", type=_checkpoint_every, default=1, metavar="K",
                    help="save the integrator state for --resume every K dumps (default 1; 0: never)")
     r.add_argument("--resume", metavar="FILE.h5", default=None,
                    help="finish the interrupted run in FILE.h5 from its last checkpoint (no CASE or case options)")
+    _overwrite(r)
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--json", action="store_true", help="print the summary as JSON")
     i = sub.add_parser("info", help="summarise a jaxpd HDF5 file (a run, or a sweep's table)")
@@ -112,6 +138,7 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--kind", choices=["summary", "damage", "path", "speed"], default="summary")
     f.add_argument("--dump", type=int, default=-1, help="dump index for --kind damage (default last)")
     f.add_argument("--out", default=None, help="image file (default FILE.png)")
+    _overwrite(f)
     w = sub.add_parser("sweep", help="run a study (many runs as one vmapped program) into one HDF5 file")
     w.add_argument("study", choices=list(SWEEP_STUDIES),
                    help="delta: paper cases 1-3 (m = 4); m: delta = m*dx at fixed --dx; or a case option to vary "
@@ -134,19 +161,22 @@ def _parser() -> argparse.ArgumentParser:
                    help="split the CPU into this many XLA devices, so members run in parallel on its cores "
                         "(default: the number of cores; no effect on accelerators)")
     w.add_argument("--out", default=None, help="output HDF5 file (default jaxpd_sweep_STUDY_CASE.h5)")
+    _overwrite(w)
     w.add_argument("--quiet", action="store_true", help="no progress bar")
     w.add_argument("--json", action="store_true", help="print the table as JSON")
     x = sub.add_parser("xdmf", help="write the ParaView XDMF sidecar of a jaxpd HDF5 file")
     x.add_argument("file", metavar="FILE.h5")
-    x.add_argument("--out", default=None, help="XDMF file (default FILE.xdmf)")
+    x.add_argument("--out", default=None, help="XDMF file (default FILE.xdmf; its views go to FILE.xdmf.h5)")
+    _overwrite(x)
     return p
 
 
 def _print_summary(summary: dict, as_json: bool) -> None:
+    """The summary as JSON, or as aligned rows (its crack details and warnings left out)."""
     if as_json:
         print(json.dumps({k: v for k, v in summary.items() if k != "cracks"} | {"cracks": summary.get("cracks", [])}))
         return
-    rows = {key: value for key, value in summary.items() if key != "cracks"}
+    rows = {key: value for key, value in summary.items() if key not in ("cracks", "warnings")}
     width = max(map(len, rows), default=0)
     for key, value in rows.items():
         print(f"{key:>{width}}: {value}")
@@ -162,20 +192,24 @@ def _resume_conflicts(args) -> list[str]:
 def _run(args) -> int:
     import jax
 
-    from jaxpd.runner import resume, run
+    from jaxpd.cases import resume
+    from jaxpd.io.output import check_output
+    from jaxpd.run import run
 
     if args.resume is not None:
-        from jaxpd.io import read_config
+        from jaxpd.io.hdf5 import read_config, require_idle
 
         conflicts = _resume_conflicts(args)
         if conflicts:
             raise ValueError(f"--resume takes the case from the file: drop {', '.join(conflicts)}")
         out = args.resume
+        require_idle(out)
         if read_config(out)[1].get("dtype") == "float64":
             jax.config.update("jax_enable_x64", True)
         return _finish(lambda: resume(out, progress=None if not args.quiet else False), out, args.json)
     if args.name is None:
         raise ValueError("give a CASE to run, or --resume FILE.h5")
+    out = check_output(args.out or f"jaxpd_{args.name}.h5", overwrite=args.overwrite)
     if args.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
     from jaxpd.cases import get_case
@@ -187,27 +221,32 @@ def _run(args) -> int:
         if value is not None:
             options[key] = value
     sim = get_case(args.name, **options)
-    out = args.out or f"jaxpd_{args.name}.h5"
     return _finish(lambda: run(sim, out, save_displacement=args.save_displacement,
-                               progress=None if not args.quiet else False, checkpoint_every=args.checkpoint_every),
-                   out, args.json)
+                               progress=None if not args.quiet else False, checkpoint_every=args.checkpoint_every,
+                               overwrite=args.overwrite),
+                   str(out), args.json)
 
 
 def _finish(execute, out: str, as_json: bool) -> int:
-    """Run ``execute()`` (-> Result) and print its summary; exit 3 on an unstable or unsolved run."""
-    from jaxpd.runner import InstabilityError, SolverError
+    """Run ``execute()`` (-> Result) and print its summary; exit 3 on an unstable or unsolved run,
+    130 on Ctrl-C (the file keeps its dumps and checkpoints)."""
+    from jaxpd.run import RunError
 
     try:
         result = execute()
-    except (InstabilityError, SolverError) as err:
+    except RunError as err:
         print(f"jaxpd: {err}; dumps before it are in {out}", file=sys.stderr)
         return EXIT_UNSTABLE
+    except KeyboardInterrupt:
+        print(f"jaxpd: interrupted; dumps so far are in {out} (finish it with jaxpd run --resume {out})",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
     _print_summary(dict(result.summary, out=out), as_json)
     return 0
 
 
 def _sweep_info(path: str, as_json: bool) -> int:
-    from jaxpd.sweep_io import read_sweep
+    from jaxpd.io.sweep_file import read_sweep
     from jaxpd.sweeps import format_table
 
     data = read_sweep(path)
@@ -224,40 +263,59 @@ def _sweep_info(path: str, as_json: bool) -> int:
 
 
 def _info(args) -> int:
-    from jaxpd.io import read
-    from jaxpd.runner import summarize
-    from jaxpd.sweep_io import is_sweep_file
+    from jaxpd.io.hdf5 import read
+    from jaxpd.io.output import being_written
+    from jaxpd.io.sweep_file import is_sweep_file
+    from jaxpd.run import summarize
 
     if is_sweep_file(args.file):
         return _sweep_info(args.file, args.json)
     data = read(args.file)
+    running = being_written(args.file)
+    require(len(data.times) > 0, f"file {args.file} has no dumps yet (its run "
+            f"{'is starting' if running else 'stopped before its first dump'})")
     summary = dict(data.summary)
     fresh, _ = summarize(data.times, data.damage, data.lattice, data.cracks)
     summary.update({k: v for k, v in fresh.items() if k not in summary or k in ("n_dumps", "t_last_s")})
-    summary.setdefault("status", "incomplete")
+    summary.setdefault("status", "running" if running else "incomplete")
     summary.update(file=args.file, case=data.case, version=data.version)
+    for message in summary.get("warnings", []):
+        print(f"jaxpd: warning: {message}", file=sys.stderr)
     _print_summary(summary, args.json)
     return 0
 
 
-def _calibrate(args) -> int:
+def _read_history(path: str):
+    """``calibrate --history``: a CSV file, a header line, then time_s,speed_m_s rows (the first
+    speed may be NaN: it has no interval)."""
     import numpy as np
 
-    from jaxpd.calibrate import MeanSpeed, SpeedHistory, calibrate
+    try:
+        table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except FileNotFoundError:
+        raise ValueError(f"--history file {path} does not exist") from None
+    except (OSError, ValueError) as err:
+        raise ValueError(f"--history file {path} is not a CSV of time_s,speed_m_s rows ({err})") from None
+    require(table.shape[0] >= 2 and table.shape[1] == 2,
+            f"--history file {path} must hold at least two rows of two columns time_s,speed_m_s, got "
+            f"{table.shape[0]} rows of {table.shape[1]} columns")
+    require(bool(np.all(np.isfinite(table[:, 0])) and np.all(np.isfinite(table[1:, 1]))),
+            f"--history file {path} must hold finite times and speeds (the first speed may be nan)")
+    return table
+
+
+def _calibrate(args) -> int:
+    from jaxpd.grad import MeanSpeed, SpeedHistory, calibrate
     from jaxpd.cases import get_case
 
-    options = dict(case=args.case) | ({"t_end": args.t_end} if args.t_end else {})
-    sim = get_case(args.name, **options)
     if args.mean_speed is not None:
         target = MeanSpeed(args.mean_speed, *args.window)
     else:
-        try:
-            table = np.loadtxt(args.history, delimiter=",", skiprows=1, ndmin=2)
-        except OSError as err:
-            raise ValueError(f"--history file {args.history} cannot be read ({err.strerror})") from None
+        table = _read_history(args.history)
         target = SpeedHistory(times=table[:, 0], speeds=table[:, 1])
-    material = sim.model.material
-    start = args.start or float(material.G_c if args.parameter == "G_c" else sim.model.pd.s_c)
+    options = dict(case=args.case) | ({"t_end": args.t_end} if args.t_end is not None else {})
+    sim = get_case(args.name, **options)
+    start = args.start if args.start is not None else float(sim.model.parameters()[args.parameter])
     result = calibrate(sim, target, parameter=args.parameter, start=start, steps=args.steps,
                        learning_rate=args.learning_rate)
     _print_summary(result.summary(), args.json)
@@ -268,10 +326,12 @@ def _plot(args) -> int:
     from pathlib import Path
 
     from jaxpd import plot
-    from jaxpd.io import read
+    from jaxpd.io.hdf5 import read
+    from jaxpd.io.output import check_output
 
+    out = str(check_output(args.out or Path(args.file).with_suffix(".png"), overwrite=args.overwrite,
+                           inputs=[args.file], what="image file"))
     data = read(args.file)
-    out = args.out or str(Path(args.file).with_suffix(".png"))
     if args.kind == "summary":
         plot.summary_figure(data, out=out)
     elif args.kind == "damage":
@@ -285,9 +345,9 @@ def _plot(args) -> int:
 
 
 def _xdmf(args) -> int:
-    from jaxpd.xdmf import write_xdmf
+    from jaxpd.io.xdmf import write_xdmf
 
-    print(write_xdmf(args.file, args.out))
+    print(write_xdmf(args.file, args.out, overwrite=args.overwrite))
     return 0
 
 
@@ -316,11 +376,13 @@ def _sweep(args) -> int:
     _split_cpu(args.cpu_devices)
     import jax
 
-    from jaxpd.studies import delta_study, m_study, parameter_study
+    from jaxpd.cases import delta_study, m_study, parameter_study
+    from jaxpd.io.output import check_output
     from jaxpd.sweeps import format_table
 
     if args.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
+    out = check_output(args.out or f"jaxpd_sweep_{args.study}_{args.name}.h5", overwrite=args.overwrite)
     values = _sweep_values(args.values, args.study)
     options = dict(dtype=args.dtype)
     for key in ("model", "load", "t_end", "dt"):
@@ -332,29 +394,61 @@ def _sweep(args) -> int:
         study = m_study(args.name, ms=values, dx=args.dx, **options)
     else:
         study = parameter_study(args.name, args.study, values, **options)
-    out = args.out or f"jaxpd_sweep_{args.study}_{args.name}.h5"
     result = study.run(out, max_waste=args.max_waste, batch_size=args.batch_size,
-                       progress=None if not args.quiet else False)
+                       progress=None if not args.quiet else False, overwrite=args.overwrite)
     table = result.table()
     if args.json:
-        print(json.dumps(dict(out=out, wall_s=result.wall_s, members=table)))
+        print(json.dumps(dict(out=str(out), wall_s=result.wall_s, members=table)))
     else:
         print(format_table(table))
         print(f"wrote {out} ({len(table)} members, {len(result.buckets)} buckets, {len(jax.devices())} devices, "
               f"{result.wall_s:.1f} s)")
-    return 0 if all(r["status"] == "ok" for r in table) else EXIT_UNSTABLE
+    failed = [m for m in result.members if m.status != "ok"]
+    for m in failed:
+        print(f"jaxpd: {m.label}: {_failure(m)}; its dumps before it are in {out}", file=sys.stderr)
+    return EXIT_UNSTABLE if failed else 0
+
+
+def _failure(member) -> str:
+    """Why a failed sweep member stopped: the message of the RunError its lone run raises."""
+    from jaxpd.run import RunError
+    from jaxpd.run.runner import raise_for
+
+    try:
+        raise_for(member.state.result, member.failed_step, member.simulation)
+    except RunError as err:
+        return str(err)
+    return member.result
 
 
 COMMANDS = {"run": _run, "info": _info, "calibrate": _calibrate, "plot": _plot, "xdmf": _xdmf, "sweep": _sweep}
 
 
+def _one_line_warnings(show):
+    """A ``warnings.showwarning`` that prints a :class:`~jaxpd.checks.JaxpdWarning` as one line
+    ``jaxpd: warning: ...`` and hands other warnings to ``show``."""
+
+    def show_warning(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, JaxpdWarning):
+            print(f"jaxpd: warning: {message}", file=sys.stderr)
+        else:
+            show(message, category, filename, lineno, file, line)
+
+    return show_warning
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    try:
-        return COMMANDS[args.command](args)
-    except ValueError as err:
-        print(f"jaxpd: error: {err}", file=sys.stderr)
-        return EXIT_USAGE
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", JaxpdWarning)
+        warnings.showwarning = _one_line_warnings(warnings.showwarning)
+        try:
+            return COMMANDS[args.command](args)
+        except (ValueError, OSError) as err:
+            print(f"jaxpd: error: {err}", file=sys.stderr)
+        except MemoryError as err:
+            print(f"jaxpd: error: not enough memory ({err or 'MemoryError'}): use a larger --dx", file=sys.stderr)
+    return EXIT_USAGE
 
 
 if __name__ == "__main__":

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -14,10 +15,16 @@ from jaxpd.checks import require_positive, require_range
 PD_POISSON = 1.0 / 3.0
 
 
+def _as_array(value):
+    """A material constant as an array: host float64 numpy for numbers, traced values as they are."""
+    return value if isinstance(value, jax.Array) else np.asarray(value, float)
+
+
 class Material(eqx.Module):
     """An isotropic, linear-elastic, brittle material.
 
-    Every field is an array so a material can be vmapped over or differentiated.
+    Every field is an array (host float64 for numbers) so a material can be vmapped over or
+    differentiated, under ``jax.jit`` and ``eqx.filter_jit`` alike.
 
     **Arguments**
 
@@ -28,12 +35,11 @@ class Material(eqx.Module):
     - ``thickness``: plate thickness h (m).
     """
 
-    E: jnp.ndarray
-    nu: jnp.ndarray
-    rho: jnp.ndarray
-    G_c: jnp.ndarray
-    thickness: jnp.ndarray
-    name: str = eqx.field(static=True, default="custom")
+    E: jnp.ndarray = eqx.field(converter=_as_array)
+    nu: jnp.ndarray = eqx.field(converter=_as_array)
+    rho: jnp.ndarray = eqx.field(converter=_as_array)
+    G_c: jnp.ndarray = eqx.field(converter=_as_array)
+    thickness: jnp.ndarray = eqx.field(converter=_as_array)
 
     def __check_init__(self):
         require_positive("E", self.E, "Pa")
@@ -44,23 +50,23 @@ class Material(eqx.Module):
 
     def replace(self, **changes) -> "Material":
         """A copy with some fields changed, e.g. ``mat.replace(G_c=150.0)``."""
-        fields = dict(E=self.E, nu=self.nu, rho=self.rho, G_c=self.G_c, thickness=self.thickness, name=self.name)
+        fields = dict(E=self.E, nu=self.nu, rho=self.rho, G_c=self.G_c, thickness=self.thickness)
         fields.update(changes)
         return Material(**fields)
 
 
-def _preset(name, E, nu, rho, G_c, thickness=1e-3):
-    return Material(E=E, nu=nu, rho=rho, G_c=G_c, thickness=thickness, name=name)
+def _preset(E, nu, rho, G_c, thickness=1e-3):
+    return Material(E=E, nu=nu, rho=rho, G_c=G_c, thickness=thickness)
 
 
 def duran50(thickness: float = 1e-3) -> Material:
     """Duran 50 borosilicate glass (paper Table 1): E 65 GPa, ρ 2235 kg/m³, G_c 204 J/m²."""
-    return _preset("duran50", 65e9, PD_POISSON, 2235.0, 204.0, thickness)
+    return _preset(65e9, PD_POISSON, 2235.0, 204.0, thickness)
 
 
 def soda_lime(thickness: float = 1e-3) -> Material:
     """Soda-lime glass (paper Table 1): E 72 GPa, ρ 2440 kg/m³, G_c 135 J/m²."""
-    return _preset("soda_lime", 72e9, PD_POISSON, 2440.0, 135.0, thickness)
+    return _preset(72e9, PD_POISSON, 2440.0, 135.0, thickness)
 
 
 def maraging_steel(thickness: float = 1e-3) -> Material:
@@ -68,9 +74,10 @@ def maraging_steel(thickness: float = 1e-3) -> Material:
 
     ν is 1/3 (bond-based PD) rather than the measured 0.3, so PD and XFEM share one stiffness.
     """
-    return _preset("maraging_steel", 190e9, PD_POISSON, 8000.0, 22170.0, thickness)
+    return _preset(190e9, PD_POISSON, 8000.0, 22170.0, thickness)
 
 
+#: The built-in materials by name.
 PRESETS = {"duran50": duran50, "soda_lime": soda_lime, "maraging_steel": maraging_steel}
 
 
@@ -85,6 +92,12 @@ def micromodulus(material: Material, horizon) -> jnp.ndarray:
 def critical_stretch(material: Material, horizon) -> jnp.ndarray:
     """Critical stretch s_c = sqrt(4π G_c / (9 E δ)) (dimensionless); ``horizon`` is δ (m)."""
     return jnp.sqrt(4.0 * math.pi * material.G_c / (9.0 * material.E * horizon))
+
+
+def fracture_energy(material: Material, s_c, horizon) -> jnp.ndarray:
+    """G_c = 9 E δ s_c² / (4π) (J/m²): the fracture energy a critical stretch ``s_c`` implies,
+    the inverse of :func:`critical_stretch`; ``horizon`` is δ (m)."""
+    return 9.0 * material.E * horizon * jnp.asarray(s_c) ** 2 / (4.0 * math.pi)
 
 
 def longitudinal_speed(material: Material, plane_stress: bool = True):

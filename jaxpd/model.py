@@ -1,180 +1,149 @@
-"""The pure-PD model: bonds, masses, loads and boundary conditions on one lattice."""
+"""The model contract: what every discretised plate offers the schemes, the runner, sweeps and gradients.
+
+A model is an Equinox module whose leaves are arrays (anything one may vmap over or differentiate:
+stiffnesses, masses, loads, s_c, the stable step) and whose static fields hold only structure
+(shapes, bond offsets, halo widths, column counts). Host-side facts that are not dynamics (the
+lattice's spacing and origin, the case name) belong to the :class:`~jaxpd.run.Simulation`.
+
+Degrees of freedom are a pytree: one ``(2, ny, nx)`` array for pure PD, a tuple of blocks for the
+models with XFE parts. ``mass``, ``load``, ``free`` and ``velocity`` are pytrees of that structure.
+"""
 
 from __future__ import annotations
 
+import abc
+
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxpd.bonds import build_family
-from jaxpd.breaking import BreakingRule, HardBreaking
-from jaxpd.checks import require, require_positive
-from jaxpd.geometry import Lattice, Segment
-from jaxpd.materials import Material, critical_stretch, micromodulus
-from jaxpd.pd import PDForce
+from jaxpd.checks import require
+from jaxpd.materials import Material, critical_stretch, fracture_energy
+
+#: Region ids per node (written to the output, drawn by the plots): paper §4's Ω1 (PD),
+#: Ω3 (XFE) and the two kinds of node of the coupling elements Ω2.
+REGIONS = {"pd": 0, "xfe": 1, "coupling_pd": 2, "coupling_xfe": 3}
 
 
-class Model(eqx.Module):
-    """A discretised PD plate, ready to integrate.
+def tree_apply(fn, *trees):
+    """``fn`` applied leaf by leaf to dof pytrees of one structure."""
+    return jax.tree.map(fn, *trees)
 
-    **Fields** (vector fields are ``(2, ny, nx)``)
 
-    - ``lattice``: the :class:`~jaxpd.geometry.Lattice` (static).
-    - ``material``: the :class:`~jaxpd.materials.Material`.
-    - ``pd``: the :class:`~jaxpd.pd.PDForce` (bonds, s_c, breaking rule).
-    - ``mass``: nodal masses ρV (kg).
-    - ``load``: constant external nodal force (N), applied from t = 0 (a step load).
-    - ``free``: 1 for free dofs, 0 for dofs with a prescribed velocity.
-    - ``velocity``: prescribed velocity of the non-free dofs (m/s).
+def safe_inverse(mass: jnp.ndarray) -> jnp.ndarray:
+    """1/m where m > 0, else 0 (massless dofs, e.g. padded enriched rows, stay at rest) (1/kg)."""
+    positive = mass > 0
+    return jnp.where(positive, 1 / jnp.where(positive, mass, 1), 0)
+
+
+class AbstractModel(eqx.Module):
+    """The declared contract of a discretised plate (every concrete model is final).
+
+    **Fields every model has**
+
+    - ``material``: the :class:`~jaxpd.materials.Material` (arrays).
+    - ``mass`` (kg), ``load`` (N, constant from t = 0, a step load), ``free`` (1 free, 0 for a
+      prescribed velocity), ``velocity`` (m/s, the prescribed values): pytrees like the dofs.
+
+    **Dynamics** (traced; jit, vmap and differentiate through them)
+
+    - :meth:`internal_force`: the restoring force −K d (N) with bonds broken first, and the new history.
+    - :meth:`stiffness`: K d (N), the linear action with the bond state held fixed.
+    - :meth:`damage`, :meth:`n_broken`, :meth:`grid_displacement`, :meth:`overflow`.
+    - :meth:`with_parameters`: the same model at another E, s_c, G_c or load scale;
+      :meth:`parameters` reads them; :meth:`with_breaking_rule` swaps the bond-breaking rule.
+
+    **Host facts**: :meth:`stable_dt` (s), :meth:`region` (ids of :data:`REGIONS`), :meth:`counts`.
     """
 
-    lattice: Lattice = eqx.field(static=True)
-    material: Material
-    pd: PDForce
-    mass: jnp.ndarray
-    load: jnp.ndarray
-    free: jnp.ndarray
-    velocity: jnp.ndarray
+    material: eqx.AbstractVar[Material]
+    mass: eqx.AbstractVar[object]
+    load: eqx.AbstractVar[object]
+    free: eqx.AbstractVar[object]
+    velocity: eqx.AbstractVar[object]
 
     @property
     def dtype(self):
-        return self.mass.dtype
+        """The floating dtype of the dofs."""
+        return jax.tree.leaves(self.mass)[0].dtype
 
     @property
-    def inverse_mass(self) -> jnp.ndarray:
-        """1/m per dof (1/kg)."""
-        return 1.0 / self.mass
+    def inverse_mass(self):
+        """1/m per dof (1/kg), 0 for massless dofs."""
+        return tree_apply(safe_inverse, self.mass)
 
-    @property
-    def n_pd_nodes(self) -> int:
-        return self.lattice.n_nodes
+    @abc.abstractmethod
+    def internal_force(self, dofs, history):
+        """``(force, history)``: the restoring force −K d (N) on every dof block, and the bond
+        history after breaking at ``dofs`` (bonds are broken before the force is summed)."""
 
-    @property
-    def n_xfe_nodes(self) -> int:
-        return 0
+    @abc.abstractmethod
+    def stiffness(self, dofs, history):
+        """K d (N) with the bond state of ``history`` held fixed (linear in ``dofs``)."""
 
-    @property
-    def n_cut_elements(self) -> int:
-        return 0
-
-    @property
-    def n_bonds(self) -> int:
-        """Number of bonds in the family (each counted once)."""
-        return int(np.asarray(self.pd.bonds.family).sum())
-
-    def region(self) -> np.ndarray:
-        """Region id per node ``(ny, nx)`` (:data:`jaxpd.io.REGIONS`): all PD."""
-        return np.zeros(self.lattice.shape, np.int8)
-
-    def grid_displacement(self, u) -> jnp.ndarray:
-        """Nodal displacement ``(2, ny, nx)`` (m) of the dofs ``u``."""
-        return u
-
-    def n_broken(self, history) -> jnp.ndarray:
-        """Broken bonds (pre-crack included)."""
-        return self.pd.n_broken(history)
-
-    def internal_force(self, u, history):
-        """``(force, history)``: nodal internal force (N) and the updated bond history."""
-        return self.pd(u, history)
-
-    def stiffness(self, u, history):
-        """K u (N): the linear stiffness action with the bond state of ``history`` held fixed."""
-        return -self.pd.frozen(u, history)
-
+    @abc.abstractmethod
     def damage(self, history) -> jnp.ndarray:
-        """Damage φ per node, ``(ny, nx)``."""
-        return self.pd.damage(history)
+        """Damage φ per node ``(ny, nx)`` (paper Eq. 8; 0 where there are no bonds)."""
 
-    def elastic_energy(self, u, history) -> jnp.ndarray:
-        """Elastic energy (J)."""
-        return self.pd.energy(u, history)
+    @abc.abstractmethod
+    def n_broken(self, history) -> jnp.ndarray:
+        """Number of broken bonds (pre-crack included), a scalar."""
 
+    @abc.abstractmethod
+    def grid_displacement(self, dofs) -> jnp.ndarray:
+        """Nodal displacement ``(2, ny, nx)`` (m) of the dofs."""
+
+    @abc.abstractmethod
+    def with_parameters(self, *, E=None, s_c=None, G_c=None, load_scale=None) -> "AbstractModel":
+        """A copy at Young's modulus ``E`` (Pa), critical stretch ``s_c`` or fracture energy
+        ``G_c`` (J/m²; sets s_c through :func:`~jaxpd.materials.critical_stretch`), and with the
+        external load times ``load_scale``. Every stiffness of the model (bonds, elements,
+        enrichment) scales with E. Any argument may be traced (jit, vmap, jvp, grad)."""
+
+    @abc.abstractmethod
+    def parameters(self) -> dict:
+        """The current ``E`` (Pa), ``s_c`` (None without bonds) and ``G_c`` (J/m²): what
+        :meth:`with_parameters` changes."""
+
+    def with_breaking_rule(self, rule, history):
+        """``(model, history)``: the model with bond-breaking ``rule`` (:mod:`jaxpd.pd.breaking`) and
+        ``history`` converted to it (bonds intact in ``history`` start intact)."""
+        raise ValueError(f"{type(self).__name__} has no bonds to break")
+
+    def overflow(self) -> jnp.ndarray:
+        """Whether a fixed-capacity table of the model was too small (entries were dropped)."""
+        return jnp.zeros((), bool)
+
+    @abc.abstractmethod
     def stable_dt(self) -> float:
-        """Silling–Askari stable step of the bonds (s), host float (:meth:`BondFamily.stable_dt`)."""
-        return self.pd.bonds.stable_dt(float(jnp.min(self.mass)))
+        """The largest stable central-difference step (s), a host float."""
+
+    @abc.abstractmethod
+    def region(self) -> np.ndarray:
+        """Region id per node ``(ny, nx)`` int8 (:data:`REGIONS`), host numpy."""
+
+    @abc.abstractmethod
+    def counts(self) -> dict:
+        """Host counts: ``n_bonds``, ``n_pd_nodes``, ``n_xfe_nodes``, ``n_cut_elements``."""
 
 
-def traction_load(lattice: Lattice, side: str, traction: float, component: int | None = None) -> np.ndarray:
-    """Nodal forces ``(2, ny, nx)`` (N) of a uniform traction (Pa) on one edge.
+def fracture_parameters(material: Material, s_c_now, horizon, *, E=None, s_c=None, G_c=None):
+    """``(material, s_c)`` after a change of E (Pa), s_c or G_c (J/m²), kept consistent in one place.
 
-    The traction acts on the outermost node row/column as a body force σ/Δx, i.e. a nodal force
-    σ Δx h, pulling outwards (positive ``traction`` = tension) along the edge normal unless
-    ``component`` (0 = x, 1 = y) is given, in which case it acts along +``component``.
+    The critical stretch of record is s_c; the material's G_c is the one it implies,
+    G_c = 9 E δ s_c² / (4π) (:func:`~jaxpd.materials.fracture_energy`, the inverse of
+    :func:`~jaxpd.materials.critical_stretch`). Giving ``G_c`` sets s_c from it (at the new E if
+    one is given); a new E alone keeps s_c and updates the implied G_c; giving both s_c and G_c
+    is an error. ``s_c_now``: the model's current s_c; ``horizon``: δ (m).
     """
-    mask = lattice.edge(side)
-    force = np.zeros((2,) + lattice.shape)
-    normal = {"left": (0, -1.0), "right": (0, 1.0), "bottom": (1, -1.0), "top": (1, 1.0)}[side]
-    comp, sign = normal if component is None else (component, 1.0)
-    force[comp][mask] = sign * traction * lattice.dx * lattice.thickness
-    return force
-
-
-def build_model(
-    lattice: Lattice,
-    material: Material,
-    horizon: float,
-    *,
-    cracks: tuple[Segment, ...] = (),
-    no_fail: np.ndarray | None = None,
-    load: np.ndarray | None = None,
-    velocity_bc: tuple[np.ndarray, np.ndarray] | None = None,
-    partial_volume: str = "full",
-    s_c: float | None = None,
-    rule: BreakingRule = HardBreaking(),
-    periodic_y: bool = False,
-    dtype=jnp.float32,
-) -> tuple[Model, jnp.ndarray]:
-    """Build a pure-PD :class:`Model` and its initial bond history.
-
-    **Arguments**
-
-    - ``lattice``, ``material``: the plate; ``lattice.thickness`` must equal ``material.thickness``.
-    - ``horizon``: δ (m), ≥ Δx.
-    - ``cracks``: pre-crack segments (bonds crossing them start broken).
-    - ``no_fail``: ``(ny, nx)`` bool point set whose bonds never break.
-    - ``load``: ``(2, ny, nx)`` constant nodal forces (N), e.g. from :func:`traction_load`.
-    - ``velocity_bc``: ``(mask, velocity)``, each ``(2, ny, nx)``: dofs moved at a constant
-      velocity (m/s) from t = 0.
-    - ``partial_volume``: ``"full"``, ``"linear"`` or ``"exact"``.
-    - ``s_c``: critical stretch; default sqrt(4π G_c / (9 E δ)).
-    - ``rule``: bond-breaking rule.
-    - ``periodic_y``: wrap the lattice around in y (verification strips).
-    - ``dtype``: ``jnp.float32`` or ``jnp.float64`` (the latter needs ``jax_enable_x64``).
-
-    **Returns** ``(model, history0)``.
-    """
-    dtype = jnp.dtype(dtype)
-    require(dtype in (jnp.dtype("float32"), jnp.dtype("float64")), f"dtype must be float32 or float64, got {dtype}")
-    require(
-        jnp.zeros((), dtype).dtype == dtype,
-        "dtype float64 needs 64-bit JAX: call jax.config.update('jax_enable_x64', True) first",
-    )
-    require(
-        abs(float(material.thickness) - lattice.thickness) <= 1e-12,
-        f"lattice thickness {lattice.thickness} m must equal the material thickness {float(material.thickness)} m",
-    )
-    if s_c is not None:
-        require_positive("s_c", s_c)
-    c0 = micromodulus(material, horizon)
-    family, intact = build_family(
-        lattice, horizon, c0, partial_volume=partial_volume, cracks=cracks, no_fail=no_fail,
-        periodic_y=periodic_y, dtype=dtype,
-    )
-    shape = (2,) + lattice.shape
-    mask, vel = velocity_bc if velocity_bc is not None else (np.zeros(shape, bool), np.zeros(shape))
-    model = Model(
-        lattice=lattice,
-        material=material,
-        pd=PDForce(
-            bonds=family,
-            s_c=jnp.asarray(critical_stretch(material, horizon) if s_c is None else s_c, dtype),
-            rows=jnp.ones(lattice.shape, dtype),
-            rule=rule,
-        ),
-        mass=jnp.full(shape, material.rho * lattice.volume, dtype),
-        load=jnp.asarray(np.zeros(shape) if load is None else load, dtype),
-        free=jnp.asarray(~np.asarray(mask, bool), dtype),
-        velocity=jnp.asarray(np.where(mask, vel, 0.0), dtype),
-    )
-    return model, rule.initial(intact, dtype)
+    require(s_c is None or G_c is None, "give s_c or G_c, not both")
+    if E is not None:
+        material = eqx.tree_at(lambda m: m.E, material, jnp.asarray(E))
+    if G_c is not None:
+        material = eqx.tree_at(lambda m: m.G_c, material, jnp.asarray(G_c))
+        return material, critical_stretch(material, horizon)
+    if s_c is None and E is None:
+        return material, s_c_now
+    s_c = s_c_now if s_c is None else jnp.asarray(s_c)
+    return eqx.tree_at(lambda m: m.G_c, material, fracture_energy(material, s_c, horizon)), s_c

@@ -51,6 +51,12 @@ def _crack_set(damage, lattice, crack, threshold):
     return np.isin(labels, keep[keep > 0]), dist
 
 
+def crack_nodes(damage: np.ndarray, lattice: Lattice, crack: Segment, *,
+                threshold: float = TIP_THRESHOLD) -> np.ndarray:
+    """The crack set (see the module docstring) of the crack grown from ``crack``: ``(ny, nx)`` bool."""
+    return _crack_set(np.asarray(damage), lattice, crack, threshold)[0]
+
+
 def _farthest(points_mask, dist, x, y):
     """The node of ``points_mask`` farthest from the seed; ties go to the highest, then leftmost."""
     idx = np.flatnonzero(points_mask.ravel())

@@ -2,7 +2,8 @@
 
 Each function takes a :class:`~jaxpd.io.RunData` or the path of a jaxpd HDF5 file, draws into
 ``ax`` (or a new figure), saves the figure to ``out`` if given (format from the suffix, PNG by
-default) and returns the :class:`matplotlib.figure.Figure`. Lengths are drawn in mm, times in µs.
+default; an existing image is replaced, the run's own file never: ValueError) and returns the
+:class:`matplotlib.figure.Figure`. Lengths are drawn in mm, times in µs.
 """
 
 from __future__ import annotations
@@ -12,7 +13,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from jaxpd.checks import require
-from jaxpd.io import REGIONS, RunData, read
+from jaxpd.io.hdf5 import RunData, read
+from jaxpd.io.output import check_output
+from jaxpd.model import REGIONS
 from jaxpd.observe import CrackHistory, crack_history
 
 if TYPE_CHECKING:
@@ -49,9 +52,15 @@ def _axes(ax: Axes | None) -> tuple[Figure, Axes]:
     return fig, fig.add_subplot()
 
 
-def _save(fig: Figure, out) -> Figure:
-    if out is not None:
+def _save(fig: Figure, out, *datas: RunData) -> Figure:
+    """Save ``fig`` to ``out`` (if given), which must not be the file of any of ``datas``."""
+    if out is None:
+        return fig
+    check_output(out, overwrite=True, inputs=[d.path for d in datas], what="image file")
+    try:
         fig.savefig(out, dpi=150)
+    except OSError as err:
+        raise ValueError(f"image file {out!s} cannot be written ({err.strerror or err})") from None
     return fig
 
 
@@ -98,6 +107,9 @@ def damage_map(data, dump: int = -1, ax: Axes | None = None, out=None) -> Figure
     The field is a pcolormesh with one cell per node, ``(ny, nx)``.
     """
     data = _load(data)
+    n = len(data.times)
+    require(isinstance(dump, (int, np.integer)) and -n <= dump < n,
+            f"dump must be an integer in [{-n}, {n - 1}] (the file {data.path} has {n} dumps), got {dump!r}")
     fig, ax = _axes(ax)
     la = data.lattice
     xe = (la.origin[0] + np.arange(la.nx + 1) * la.dx) * _MM
@@ -107,7 +119,7 @@ def damage_map(data, dump: int = -1, ax: Axes | None = None, out=None) -> Figure
     _zones(ax, data)
     _plate(ax, data, "c")
     ax.set_title(f"{data.case}, t = {data.times[dump] * _US:.1f} µs")
-    return _save(fig, out)
+    return _save(fig, out, data)
 
 
 def _draw_path(ax: Axes, data: RunData, histories: list[CrackHistory]) -> None:
@@ -140,7 +152,7 @@ def crack_path(data, ax: Axes | None = None, out=None) -> Figure:
     data = _load(data)
     fig, ax = _axes(ax)
     _draw_path(ax, data, _histories(data))
-    return _save(fig, out)
+    return _save(fig, out, data)
 
 
 def _draw_speed(ax: Axes, data: RunData, histories: list[CrackHistory], rayleigh, references: bool) -> None:
@@ -166,7 +178,7 @@ def crack_speed(data, ax: Axes | None = None, rayleigh: float | None = None, ref
     data = _load(data)
     fig, ax = _axes(ax)
     _draw_speed(ax, data, _histories(data), rayleigh, references)
-    return _save(fig, out)
+    return _save(fig, out, data)
 
 
 def summary_figure(data, out=None, rayleigh: float | None = None) -> Figure:
@@ -180,7 +192,7 @@ def summary_figure(data, out=None, rayleigh: float | None = None) -> Figure:
     damage_map(data, ax=ax_damage)
     _draw_path(ax_path, data, histories)
     _draw_speed(ax_speed, data, histories, rayleigh, references=True)
-    return _save(fig, out)
+    return _save(fig, out, data)
 
 
 #: Crack angle (degrees to the notch line) measured by Kalthoff & Winkler, drawn by :func:`kalthoff_winkler_paths`.
@@ -193,7 +205,7 @@ PAPER_TIP_X = 94e-3
 def _crack_angles(data: RunData, histories: list[CrackHistory], angle_length: float) -> list[float]:
     """Per crack, the angle (degrees) of its first ``angle_length`` of growth: the summary's value when
     it was measured over the same length, else from the history; NaN before growth."""
-    from jaxpd.runner import ANGLE_LENGTH
+    from jaxpd.run.summary import ANGLE_LENGTH
 
     stored = data.summary.get("crack_angle_deg")
     if isinstance(stored, list) and len(stored) == len(histories) and np.isclose(angle_length, ANGLE_LENGTH):
@@ -249,7 +261,7 @@ def kalthoff_winkler_paths(data, ax: Axes | None = None, out=None, angle_length:
                     fontsize=8, color="tab:red", va="center", bbox=dict(facecolor="w", alpha=0.7, lw=0))
     ax.legend(fontsize=7, loc="upper left")
     ax.set_title(f"{data.case}: crack paths")
-    return _save(fig, out)
+    return _save(fig, out, data)
 
 
 def convergence(datas, labels=None, ax=None, out=None) -> Figure:
@@ -297,4 +309,4 @@ def convergence(datas, labels=None, ax=None, out=None) -> Figure:
     ax_v.set(xlabel="t (µs)", ylabel="crack speed (m/s)", title="crack speed")
     ax_v.set_ylim(bottom=0)
     ax_v.legend(fontsize=7, loc="best")
-    return _save(fig, out)
+    return _save(fig, out, *datas)

@@ -28,15 +28,16 @@ t0 = time.perf_counter()
 sim = jaxpd.branching(case, model=model, dtype=dtype, t_end=steps * 25e-9)
 t_build = time.perf_counter() - t0
 t1 = time.perf_counter()
-compiled = jaxpd.advance.lower(sim.model, sim.state, sim.dt, steps).compile()
+compiled = jaxpd.simulate.lower(sim.model, sim.state, sim.scheme, sim.dt, n_steps=steps).compile()
 t_compile = time.perf_counter() - t1
 t2 = time.perf_counter()
-out = compiled(sim.model, sim.state, sim.dt)
+out = compiled(sim.model, sim.state, sim.scheme, sim.dt)
 jax.block_until_ready(out)
 t_run = time.perf_counter() - t2
-assert int(out.failed_step) < 0
+assert int(out.state.failed_step) < 0, out.result
+counts = sim.model.counts()
 print(json.dumps(dict(build_s=t_build, compile_s=t_compile, run_s=t_run, wall_s=t_compile + t_run,
-                      n_pd_nodes=sim.model.n_pd_nodes, n_xfe_nodes=sim.model.n_xfe_nodes,
+                      n_pd_nodes=counts["n_pd_nodes"], n_xfe_nodes=counts["n_xfe_nodes"],
                       peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)))
 """
 

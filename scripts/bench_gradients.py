@@ -4,7 +4,7 @@ Soda-lime plate, paper case 1, 14 MPa, 40 µs at Δt = 25 ns (1600 steps), sigmo
 the observable is the soft mean crack speed over 10–30 µs. Three modes: ``plain`` (the value),
 ``forward`` (value and one jvp, along s_c), ``forward3`` (``jacfwd``: the three tangents
 s_c, E, load at once) and ``reverse`` (value and gradient,
-:func:`~jaxpd.differentiable.observe_run_reverse` with ``SNAPSHOTS`` stored states). Bytes are XLA's compiled memory analysis (temp +
+:func:`~jaxpd.grad.observe_run_reverse` with ``SNAPSHOTS`` stored states). Bytes are XLA's compiled memory analysis (temp +
 argument + output); ``rss`` is the peak resident set of a fresh subprocess per mode. The last
 line printed is a JSON object.
 
@@ -25,8 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxpd
-from jaxpd.breaking import SigmoidBreaking
-from jaxpd.calibrate import nominal_theta, speed_function
+from jaxpd.grad.calibration import nominal_theta, speed_function
+from jaxpd.pd import SigmoidBreaking
 
 MODES = ("plain", "forward", "forward3", "reverse")
 WINDOW = (10e-6, 30e-6)
@@ -35,7 +35,7 @@ SNAPSHOTS = 8  # states kept by reverse mode: ≤ 6 runs of each of the 1600 ste
 
 def mode_function(f, mode: str):
     """The jittable ``(model, history0, theta) -> outputs`` of ``mode`` built on ``f`` of
-    :func:`~jaxpd.calibrate.speed_function`."""
+    :func:`~jaxpd.grad.calibration.speed_function`."""
     if mode == "plain":
         return f
     if mode == "forward":

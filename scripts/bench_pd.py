@@ -29,15 +29,15 @@ sim = jaxpd.branching(case, dtype=dtype, t_end=steps * 25e-9)
 t_build = time.perf_counter() - t0
 model, state = sim.model, sim.state
 t1 = time.perf_counter()
-compiled = jaxpd.advance.lower(model, state, sim.dt, steps).compile()
+compiled = jaxpd.simulate.lower(model, state, sim.scheme, sim.dt, n_steps=steps).compile()
 t_compile = time.perf_counter() - t1
 t2 = time.perf_counter()
-out = compiled(model, state, sim.dt)
+out = compiled(model, state, sim.scheme, sim.dt)
 jax.block_until_ready(out)
 t_run = time.perf_counter() - t2
-assert int(out.failed_step) < 0
-n_bonds = int(model.pd.bonds.family.sum())
-print(json.dumps(dict(dtype=dtype, n_nodes=model.lattice.n_nodes, n_steps=steps, n_bonds=n_bonds,
+assert int(out.state.failed_step) < 0, out.result
+n_bonds = model.counts()["n_bonds"]
+print(json.dumps(dict(dtype=dtype, n_nodes=sim.lattice.n_nodes, n_steps=steps, n_bonds=n_bonds,
                       build_s=t_build, compile_s=t_compile, run_s=t_run,
                       wall_s=time.perf_counter() - t0,
                       peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)))

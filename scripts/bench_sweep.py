@@ -36,7 +36,7 @@ import jax
 if dtype == "float64":
     jax.config.update("jax_enable_x64", True)
 import jaxpd
-from jaxpd.studies import delta_study, parameter_study
+from jaxpd.cases import delta_study, parameter_study
 if study == "loads":
     members = parameter_study("branching", "load", [1e6 * v for v in range(10, 18)], case=2, dtype=dtype, t_end=t_end)
 else:

@@ -20,12 +20,10 @@ jax.config.update("jax_enable_x64", True)  # float64 is measured too; float32 ar
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxpd.bonds import build_family  # noqa: E402
-from jaxpd.breaking import HardBreaking  # noqa: E402
+from jaxpd import xfem  # noqa: E402
 from jaxpd.geometry import Lattice, Segment  # noqa: E402
 from jaxpd.materials import critical_stretch, duran50, micromodulus  # noqa: E402
-from jaxpd.pd import PDForce  # noqa: E402
-from jaxpd import xfem  # noqa: E402
+from jaxpd.pd import HardBreaking, PDForce, build_family  # noqa: E402
 
 NX, NY, DX = 251, 141, 1e-3
 RUNS, CALLS = 5, 20
@@ -68,7 +66,7 @@ def main() -> None:
         enriched_only = jax.jit(lambda u, a, enr=enr: xfem.enriched_force(u, a, enr))
         family, alive = build_family(lat, horizon, micromodulus(mat, horizon), dtype=dtype)
         s_c = jnp.asarray(critical_stretch(mat, horizon), dtype)
-        pd = PDForce(bonds=family, s_c=s_c, rows=jnp.ones(lat.shape, dtype))
+        pd = PDForce(bonds=family, s_c=s_c, horizon=jnp.asarray(horizon, dtype), rows=jnp.ones(lat.shape, dtype))
         history = HardBreaking().initial(alive, dtype)
         pd_force = jax.jit(lambda u, h: pd(u, h)[0])
 

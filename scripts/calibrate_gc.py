@@ -14,9 +14,9 @@ import json
 import time
 
 import jaxpd
-from jaxpd.breaking import StraightThroughBreaking
-from jaxpd.calibrate import MeanSpeed, calibrate, dump_times, mean_speed, tip_history
-from jaxpd.differentiable import window_slope
+from jaxpd.grad import window_slope
+from jaxpd.grad.calibration import MeanSpeed, calibrate, dump_times, mean_speed, tip_history
+from jaxpd.pd import StraightThroughBreaking
 
 TARGET = MeanSpeed(1580.0, 10e-6, 30e-6)
 RULE = StraightThroughBreaking(tau=0.05)

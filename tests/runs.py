@@ -16,6 +16,11 @@ def case_run(name: str, case: int, model: str = "pd", dtype: str = "float32") ->
     return jaxpd.run(jaxpd.get_case(name, case=case, model=model, dtype=dtype), progress=False)
 
 
+def advance(model, state, dt, n_steps: int, scheme=jaxpd.CentralDifference()):
+    """The state after ``n_steps`` steps of ``scheme`` (:func:`jaxpd.simulate`)."""
+    return jaxpd.simulate(model, state, scheme, dt, n_steps=n_steps).state
+
+
 def energy_drift(model, state, advance_chunk, n_chunks: int):
     """``(drift, moved, state)`` over ``n_chunks`` calls of ``advance_chunk(state) -> state``.
 

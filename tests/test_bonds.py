@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 import jaxpd
-from jaxpd.bonds import half_offsets
+from jaxpd.pd.bonds import half_offsets
 
 
 def _family(dx=1e-3, m=4, **kw):

@@ -14,7 +14,7 @@ def _run(name, case, dtype="float32"):
     return case_run(name, case, "pd", dtype)
 
 
-@pytest.mark.parametrize("case", [1, 2])
+@pytest.mark.parametrize("case", [1, pytest.param(2, marks=pytest.mark.slow)])
 def test_branching_plate_pd(case):
     result = _run("branching", case)
     s = result.summary
@@ -27,11 +27,11 @@ def test_branching_plate_pd(case):
 
 
 def test_no_growth_before_first_wave_reaches_tip():
-    sim = jaxpd.branching(1, t_end=6e-6, dump_interval=0.5e-6)
+    sim = jaxpd.branching(1, t_end=12e-6, dump_interval=0.5e-6)
     result = jaxpd.run(sim, progress=False)
     early = result.times < 3.5e-6
     assert np.all(result.n_broken[early] == result.n_broken[0])
-    assert result.n_broken[-1] >= result.n_broken[0]  # sanity: the count is live
+    assert result.n_broken[-1] > result.n_broken[0]  # the count is live: the crack starts by 12 µs
 
 
 def test_branching_float64_is_mirror_symmetric_and_matches_float32():
@@ -41,7 +41,7 @@ def test_branching_float64_is_mirror_symmetric_and_matches_float32():
     assert abs(r64.summary["branch_x_m"] - r32.summary["branch_x_m"]) <= 2 * 1e-3
 
 
-@pytest.mark.parametrize("case", [1, 2])
+@pytest.mark.parametrize("case", [1, pytest.param(2, marks=pytest.mark.slow)])
 def test_soda_lime_crack_speed(case):
     s = _run("crack_speed", case).summary
     speeds = np.array([v for v in s["cracks"][0]["speeds_m_s"] if v is not None])

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 import jaxpd
-from jaxpd.breaking import SigmoidBreaking, StraightThroughBreaking
-from jaxpd.calibrate import (
+from jaxpd.grad.calibration import (
     MeanSpeed, SpeedHistory, calibrate, dump_times, mean_speed, nominal_theta, speed_function, synthetic_target,
     tip_history,
 )
-from jaxpd.differentiable import window_slope
+from jaxpd.grad.observables import window_slope
+from jaxpd.pd.breaking import SigmoidBreaking, StraightThroughBreaking
 
 
 def test_dump_times_and_mean_speed():
@@ -25,6 +25,7 @@ def test_dump_times_and_mean_speed():
         mean_speed(times, speeds, 1e-6, 3e-6)
 
 
+@pytest.mark.slow
 def test_synthetic_target_is_the_hard_soft_tip_history():
     sim = jaxpd.crack_speed(1, t_end=16e-6)
     target = synthetic_target(sim)
@@ -37,6 +38,7 @@ def test_synthetic_target_is_the_hard_soft_tip_history():
     assert np.nansum(tougher.speeds) < np.nansum(target.speeds)
 
 
+@pytest.mark.slow
 def test_calibrate_stops_once_below_tolerance():
     sim = jaxpd.crack_speed(1, t_end=16e-6)
     target = synthetic_target(sim)
@@ -62,6 +64,7 @@ def _ratios(sim, snapshots):
     return nbytes["forward"] / nbytes["plain"], nbytes["reverse"] / nbytes["plain"]
 
 
+@pytest.mark.slow
 def test_gradient_memory_ratios():
     """Forward mode ≤ 3× the plain run; reverse mode with 8 binomial snapshots ≤ 4× (3.6× here
     and for the full 1600-step case 1 run of scripts/bench_gradients.py)."""

@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 import jaxpd
-from jaxpd import runner
-from jaxpd.io import read_checkpoint
-from jaxpd.runner import resume
+from jaxpd.run import runner
+from jaxpd.io.hdf5 import read_checkpoint
+from jaxpd.cases import resume
+from jaxpd.cli import main
 
 # Branching case 1, float64: 800 steps, 21 dumps, a few seconds of stepping after the 5th dump.
 RUN = ["branching", "--case", "1", "--dtype", "float64", "--t-end", "20e-6", "--dump-interval", "1e-6"]
@@ -38,6 +39,7 @@ def _assert_same_run(path, reference):
         np.testing.assert_array_equal(x, y)
 
 
+@pytest.mark.slow
 def test_killed_run_resumes_bitwise(tmp_path, x64):
     out = tmp_path / "killed.h5"
     proc = subprocess.Popen([sys.executable, "-m", "jaxpd.cli", "run", *RUN, "--checkpoint-every", "1",
@@ -72,6 +74,7 @@ class _Interrupt(Exception):
     pass
 
 
+@pytest.mark.slow
 def test_interrupted_coupled_run_round_trips_the_state(tmp_path, x64, monkeypatch):
     sim = jaxpd.branching(1, model="coupled", dtype="float64", t_end=4e-6, dump_interval=1e-6)
     assert isinstance(sim.state.u, tuple)  # dof blocks
@@ -80,18 +83,18 @@ def test_interrupted_coupled_run_round_trips_the_state(tmp_path, x64, monkeypatc
 
     out = tmp_path / "interrupted.h5"
     calls = []
-    advance = runner.advance
+    simulate = runner.simulate
 
-    def stop_at_fourth_chunk(*args):
+    def stop_at_fourth_chunk(*args, **kwargs):
         calls.append(1)
         if len(calls) == 4:
             raise _Interrupt
-        return advance(*args)
+        return simulate(*args, **kwargs)
 
-    monkeypatch.setattr(runner, "advance", stop_at_fourth_chunk)
+    monkeypatch.setattr(runner, "simulate", stop_at_fourth_chunk)
     with pytest.raises(_Interrupt):
         jaxpd.run(sim, out, progress=False, checkpoint_every=2)
-    monkeypatch.setattr(runner, "advance", advance)
+    monkeypatch.setattr(runner, "simulate", simulate)
     assert len(jaxpd.read(out).times) == 4 and read_checkpoint(out).n_dumps == 3  # dump 3 is dropped
 
     result = resume(out, progress=False)
@@ -107,7 +110,7 @@ def test_interrupted_coupled_run_round_trips_the_state(tmp_path, x64, monkeypatc
         resume(out, jaxpd.branching(1, dtype="float64", t_end=4e-6, dump_interval=1e-6), progress=False)
 
 
-def test_resume_refuses_files_without_a_checkpoint(tmp_path):
+def test_resume_refuses_files_without_a_checkpoint(tmp_path, capsys):
     plain = tmp_path / "plain.h5"
     jaxpd.run(jaxpd.branching(1, t_end=1e-6, dump_interval=1e-6), plain, progress=False, checkpoint_every=0)
     foreign = tmp_path / "foreign.h5"
@@ -121,12 +124,14 @@ def test_resume_refuses_files_without_a_checkpoint(tmp_path):
              (["--resume", str(tmp_path / "missing.h5")], "not a readable HDF5 file"),
              (["branching", "--resume", str(plain), "--dt", "1e-8"], "drop CASE, --dt"),
              ([], "give a CASE")]
-    procs = [subprocess.Popen([sys.executable, "-m", "jaxpd.cli", "run", *args], stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True) for args, _ in cases]  # concurrently: startup
-    for (args, words), proc in zip(cases, procs):
-        _, stderr = proc.communicate()
+    for args, words in cases:
+        try:
+            code = main(["run", *args])
+        except SystemExit as exit:  # argparse errors
+            code = exit.code
+        stderr = capsys.readouterr().err
         lines = stderr.strip().splitlines()
-        assert proc.returncode == 2 and len(lines) == 1 and "Traceback" not in stderr, (args, stderr)
+        assert code == 2 and len(lines) == 1 and "Traceback" not in stderr, (args, stderr)
         assert words in lines[0], (args, lines[0])
     with pytest.raises(ValueError, match="has no checkpoint"):
         resume(plain)

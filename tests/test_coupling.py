@@ -1,14 +1,15 @@
 """The XFEM/PD coupled model (paper §4; REFERENCE.md §0, §6)."""
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from runs import case_run
+from runs import advance, case_run
 
 import jaxpd
 from jaxpd.coupling import build_coupled_model
-from jaxpd.io import REGIONS
+from jaxpd.model import REGIONS
 from jaxpd.observe import mirror_asymmetry
 
 DX = 1e-3
@@ -21,14 +22,16 @@ def _strip(nx, ny, interface_x, **kw):
     return mat, lattice, model, history
 
 
-@pytest.mark.parametrize("case, pd_nodes, xfe_nodes, cut", [(1, 2160, 1840, 47), (2, 8640, 7360, 93),
-                                                             (3, 34560, 29440, 185)])
+@pytest.mark.parametrize("case, pd_nodes, xfe_nodes, cut", [(1, 2160, 1840, 47),
+                                                             pytest.param(2, 8640, 7360, 93, marks=pytest.mark.slow),
+                                                             pytest.param(3, 34560, 29440, 185, marks=pytest.mark.slow)])
 def test_node_counts_match_paper_table3(case, pd_nodes, xfe_nodes, cut):
     sim = jaxpd.branching(case, model="coupled", t_end=1e-7)
     model = sim.model
-    assert (model.n_pd_nodes, model.n_xfe_nodes) == (pd_nodes, xfe_nodes)
-    assert abs(model.n_cut_elements - cut) <= 1  # REFERENCE F2: the layout gives one fewer
-    assert model.enrichment.capacity == 2 * (model.n_cut_elements + 1)  # 2 rows per cut-element column + 2
+    assert (model.counts()["n_pd_nodes"], model.counts()["n_xfe_nodes"]) == (pd_nodes, xfe_nodes)
+    n_cut = model.counts()["n_cut_elements"]
+    assert abs(n_cut - cut) <= 1  # REFERENCE F2: the layout gives one fewer
+    assert model.enrichment.capacity == 2 * (n_cut + 1)  # 2 rows per cut-element column + 2
     assert not bool(model.enrichment.overflow)
     region = model.region()
     m = 4
@@ -36,9 +39,11 @@ def test_node_counts_match_paper_table3(case, pd_nodes, xfe_nodes, cut):
     assert np.all(region[:, model.n_xfe : model.n_xfe + m] == REGIONS["coupling_pd"])
 
 
+@pytest.mark.slow
 def test_kalthoff_winkler_counts():
     model = jaxpd.kalthoff_winkler(t_end=1e-7).model
-    assert (model.n_pd_nodes, model.n_xfe_nodes, model.n_cut_elements) == (45600, 34400, 172)
+    counts = model.counts()
+    assert (counts["n_pd_nodes"], counts["n_xfe_nodes"], counts["n_cut_elements"]) == (45600, 34400, 172)
 
 
 def test_crack_tip_in_xfe_region_is_refused():
@@ -47,7 +52,8 @@ def test_crack_tip_in_xfe_region_is_refused():
         build_coupled_model(lattice, jaxpd.duran50(), 4 * DX, 40e-3, cracks=(jaxpd.Segment((0, 10e-3), (20e-3, 10e-3)),))
 
 
-@pytest.mark.parametrize("strain", [(1e-3, 0.0, 0.0), (0.0, 1e-3, 0.0), (2e-4, -5e-4, 7e-4)])
+@pytest.mark.parametrize("strain", [(2e-4, -5e-4, 7e-4), pytest.param((1e-3, 0.0, 0.0), marks=pytest.mark.slow),
+                                    pytest.param((0.0, 1e-3, 0.0), marks=pytest.mark.slow)])
 def test_uniform_strain_gives_no_ghost_forces(strain, x64):
     """A linear field exx x + eyy y + gxy y: zero force on every node more than δ from the plate edges."""
     mat, lattice, model, history = _strip(60, 24, 30e-3)
@@ -63,6 +69,7 @@ def test_uniform_strain_gives_no_ghost_forces(strain, x64):
     assert np.max(np.abs(f)) > 1e-3 * scale  # the edges do carry forces: the check is live
 
 
+@pytest.mark.slow
 def test_pulse_crosses_from_xfe_into_pd_with_small_reflection(x64):
     """Right-going Gaussian (half-width 10Δx), u_y held at 0: reflected amplitude < 3 %, energy < 5e-4.
 
@@ -82,8 +89,7 @@ def test_pulse_crosses_from_xfe_into_pd_with_small_reflection(x64):
     u0 = np.stack([g, 0 * g])
     v0 = np.stack([2 * c * (x - x0) / width**2 * g, 0 * g])
     state = jaxpd.initial_state(model, history, (*model.split(jnp.asarray(u0)), jnp.zeros((model.enrichment.capacity, 2))))
-    state = jaxpd.State(u=state.u, v=(*model.split(jnp.asarray(v0)), state.v[2]), a=state.a, bonds=state.bonds,
-                        t=state.t, step=state.step, failed_step=state.failed_step)
+    state = eqx.tree_at(lambda s: s.v, state, (*model.split(jnp.asarray(v0)), state.v[2]))
     dt = 25e-9
     mass = np.asarray(model.grid_displacement(model.mass[:2]))
 
@@ -95,7 +101,7 @@ def test_pulse_crosses_from_xfe_into_pd_with_small_reflection(x64):
     e_incident = 2 * kinetic(state, xfe)  # a travelling wave carries equal kinetic and strain energy
     amp_incident = np.max(np.abs(u0[0, ny // 2]))
     n = int(round((interface - x0 + 45 * DX) / (c * dt)))  # the pulse is well past the interface
-    state = jaxpd.advance(model, state, dt, n)
+    state = advance(model, state, dt, n)
     u = np.asarray(model.grid_displacement(state.u[:2]))[0, ny // 2]
     amp_reflected = np.max(np.abs(u[xfe[0]]))
     e_reflected = 2 * kinetic(state, xfe)
@@ -112,6 +118,7 @@ def _branch_checks(summary, tips_range):
 
 
 @pytest.mark.parametrize("case", [1, 2, pytest.param(3, marks=pytest.mark.slow)])
+@pytest.mark.slow
 def test_branching_coupled_matches_paper_and_pure_pd(case):
     coupled = case_run("branching", case, "coupled", "float64")
     pd = case_run("branching", case, "pd", "float64")
@@ -126,6 +133,7 @@ def test_branching_coupled_matches_paper_and_pure_pd(case):
 
 
 @pytest.mark.parametrize("case", [1, 2, pytest.param(3, marks=pytest.mark.slow)])
+@pytest.mark.slow
 def test_soda_lime_coupled_speed(case):
     s = case_run("crack_speed", case, "coupled").summary
     speeds = np.array([v for v in s["cracks"][0]["speeds_m_s"] if v is not None])
@@ -135,6 +143,7 @@ def test_soda_lime_coupled_speed(case):
         assert abs(s["branch_x_m"] - 68e-3) <= 5e-3
 
 
+@pytest.mark.slow
 def test_kalthoff_winkler_coupled():
     result = case_run("kalthoff_winkler", 1, "coupled", "float64")
     s = result.summary
@@ -152,6 +161,7 @@ def test_kalthoff_winkler_coupled():
         assert 0 < speeds.max() < c_r
 
 
+@pytest.mark.slow
 def test_explicit_and_implicit_schemes_agree_on_coupled_case1():
     explicit = case_run("branching", 1, "coupled").summary
     sim = jaxpd.branching(1, model="coupled", scheme="implicit")

@@ -6,14 +6,12 @@ import numpy as np
 import pytest
 
 import jaxpd
-from jaxpd.breaking import HardBreaking, SigmoidBreaking, StraightThroughBreaking
-from jaxpd.calibrate import dump_times, nominal_theta, speed_function, with_rule
-from jaxpd.differentiable import (
-    ADJOINT, ADVANCE, RESTORE, STORE, _sweeps, checkpoint_levels, damage, observe_run, observe_run_reverse, reach_time,
-    revolve_schedule, soft_tip_x, tip_observable, window_slope, with_parameters,
-)
-from jaxpd.integrate import initial_state
+from jaxpd.grad.calibration import dump_times, nominal_theta, speed_function, with_rule
+from jaxpd.grad.observables import observe_run, observe_run_reverse, reach_time, soft_tip_x, tip_observable, window_slope
 from jaxpd.observe import crack_state
+from jaxpd.pd.breaking import HardBreaking, SigmoidBreaking, StraightThroughBreaking
+from jaxpd.solve import initial_state
+from jaxpd.solve.adjoint import ADJOINT, ADVANCE, RESTORE, STORE, _sweeps, checkpoint_levels, revolve_schedule
 
 S_C = 1e-3
 HISTORY = jnp.array([0.0, 0.5e-3, 0.99e-3, 1.01e-3, 2e-3, 1e3])  # s_max; 1e3 marks a pre-cracked bond
@@ -40,15 +38,16 @@ def test_straight_through_tangent_is_the_sigmoid_tangent():
     np.testing.assert_allclose(grad * S_C, ste.sum(), rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_straight_through_run_equals_hard_run_and_has_a_tangent():
     sim = jaxpd.crack_speed(1, t_end=14e-6)
     hard = jaxpd.run(sim, progress=False)
     model, history0 = with_rule(sim, StraightThroughBreaking(tau=0.05))
-    observe = tip_observable(sim.model.lattice, sim.cracks[0])
+    observe = tip_observable(sim.lattice, sim.cracks[0])
 
     @jax.jit
     def run(s_c):
-        m = with_parameters(model, s_c=s_c)
+        m = model.with_parameters(s_c=s_c)
         return observe_run(m, initial_state(m, history0), sim.dt, sim.n_steps // sim.dump_every, sim.dump_every,
                            lambda mm, s: (mm.pd.n_broken(s.bonds), mm.pd.weights(s.bonds), observe(mm, s)))
 
@@ -60,16 +59,9 @@ def test_straight_through_run_equals_hard_run_and_has_a_tangent():
     assert np.all(np.isfinite(tips_dot)) and np.abs(tips_dot).max() > 1e-4  # m per unit log s_c
 
 
-def test_damage_equals_model_damage():
-    sim = jaxpd.crack_speed(1, t_end=1e-6)
-    model, history0 = with_rule(sim, SigmoidBreaking(tau=0.05))
-    history = history0 + jnp.linspace(0.0, 2e-3, history0.size).reshape(history0.shape)
-    np.testing.assert_allclose(damage(model, history), model.damage(history), atol=1e-6)
-
-
 def test_soft_tip_x_counts_cracked_columns_on_a_clean_field(x64):
     sim = jaxpd.crack_speed(1, t_end=1e-6)
-    lattice, crack = sim.model.lattice, sim.cracks[0]
+    lattice, crack = sim.lattice, sim.cracks[0]
     x, y = lattice.coordinates()
     row = int(np.argmin(np.abs(y[:, 0] - 20e-3)))
     for n_columns in (0, 1, 17, 50):
@@ -158,6 +150,7 @@ def relaxed64():
     jax.config.update("jax_enable_x64", previous)
 
 
+@pytest.mark.slow
 def test_jvp_matches_central_differences(x64, relaxed64):
     f, model, history0, theta = relaxed64
     value = jax.jit(f)
@@ -173,6 +166,7 @@ def test_jvp_matches_central_differences(x64, relaxed64):
         assert abs(float(slope - fd)) <= 1e-3 * abs(float(fd)), (name, float(slope), float(fd))
 
 
+@pytest.mark.slow
 def test_forward_and_reverse_mode_agree(x64, relaxed64):
     f, model, history0, theta = relaxed64
     jac = jax.jit(jax.jacfwd(f, argnums=2))(model, history0, theta)
@@ -187,6 +181,7 @@ def test_forward_and_reverse_mode_agree(x64, relaxed64):
     np.testing.assert_allclose(grad * theta, jac * theta, rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_binomial_reverse_mode_differentiates_the_initial_history(x64):
     sim = jaxpd.crack_speed(1, dtype="float64", t_end=4e-6)
     rule = SigmoidBreaking(tau=0.05)
@@ -194,7 +189,7 @@ def test_binomial_reverse_mode_differentiates_the_initial_history(x64):
     n_dumps = sim.n_steps // sim.dump_every
 
     def observe(m, state):  # total damage: it moves with every bond's history
-        return jnp.sum(damage(m, state.bonds))
+        return jnp.sum(m.damage(state.bonds))
 
     def totals(h, snapshots):
         if snapshots is None:

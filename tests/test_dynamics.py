@@ -3,7 +3,7 @@
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from runs import energy_drift
+from runs import advance, energy_drift
 
 import jaxpd
 
@@ -29,9 +29,9 @@ def test_longitudinal_pulse_travels_at_pd_p_wave_speed(x64):
     x0, width = 150e-3, 10 * dx
     u0 = np.zeros((2,) + lattice.shape)
     u0[0] = 1e-6 * np.exp(-(((x - x0) / width) ** 2))
-    state = jaxpd.advance(model, jaxpd.initial_state(model, history, u0), dt, 400)
+    state = advance(model, jaxpd.initial_state(model, history, u0), dt, 400)
     p1 = _peak(x[4], np.asarray(state.u[0, 4]), x0, dx)
-    state = jaxpd.advance(model, state, dt, 1600)
+    state = advance(model, state, dt, 1600)
     p2 = _peak(x[4], np.asarray(state.u[0, 4]), x0, dx)
     speed = (p2 - p1) / (1600 * dt)
     expected = float(jaxpd.longitudinal_speed(model.material)) * np.sqrt(C11_RATIO_FULL_VOLUME)
@@ -46,6 +46,6 @@ def test_energy_is_conserved_without_breaking(x64):
     bump = 1e-6 * np.exp(-(((x - 30e-3) ** 2 + (y - 20e-3) ** 2) / (5e-3) ** 2))
     state = jaxpd.initial_state(model, history, np.stack([bump, 0.5 * bump]))
 
-    drift, moved, _ = energy_drift(model, state, lambda s: jaxpd.advance(model, s, dt, 100), 20)  # 2000 steps
+    drift, moved, _ = energy_drift(model, state, lambda s: advance(model, s, dt, 100), 20)  # 2000 steps
     assert moved > 0.3  # the energy really moves between strain and motion
     assert drift < 5e-3

@@ -7,10 +7,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from runs import energy_drift
+from runs import advance, energy_drift
 
 import jaxpd
-from jaxpd.implicit import ImplicitNewmark, advance_implicit, bicgstab, implicit_newmark_step
+from jaxpd.solve import ImplicitNewmark
+from jaxpd.solve.krylov import bicgstab
 
 DX, DT = 1e-3, 25e-9
 
@@ -25,6 +26,12 @@ def _bump_state(lattice, model, history):
     c = (0.5 * lattice.nx * DX, 0.5 * lattice.ny * DX)
     bump = 1e-6 * np.exp(-(((x - c[0]) ** 2 + (y - c[1]) ** 2) / (5e-3) ** 2))
     return jaxpd.initial_state(model, history, np.stack([bump, 0.5 * bump]))
+
+
+def advance_implicit(model, state, dt, n_steps, scheme=ImplicitNewmark()):
+    """``(state, iterations, residuals)`` after ``n_steps`` implicit steps (:func:`jaxpd.simulate`)."""
+    solution = jaxpd.simulate(model, state, scheme, dt, n_steps=n_steps)
+    return solution.state, solution.stats["krylov_iterations"], solution.stats["krylov_residual"]
 
 
 def _rel(a, b):
@@ -56,10 +63,11 @@ def test_bicgstab_solves_nonsymmetric_pytree_system(x64):
 def test_step_is_the_trapezoidal_rule_and_satisfies_motion(x64):
     lattice, model, history = _strip(20, 12)
     state = _bump_state(lattice, model, history)
-    step = jax.jit(lambda s: implicit_newmark_step(model, s, DT, ImplicitNewmark(tol=1e-13)))
+    step = jax.jit(lambda s: ImplicitNewmark(tol=1e-13).step(model, s, DT))
     for _ in range(3):  # move off the rest state
         state = step(state)[0]
-    new, iterations, residual = step(state)
+    new, stats = step(state)
+    iterations, residual = stats["krylov_iterations"], stats["krylov_residual"]
     assert int(iterations) < 100 and float(residual) <= 1e-13
     # α = ¼, δ = ½: δ₁ − δ₀ = Δt (v₀ + v₁)/2 and v₁ − v₀ = Δt (a₀ + a₁)/2 ...
     np.testing.assert_allclose(new.u - state.u, 0.5 * DT * (state.v + new.v), rtol=1e-9, atol=1e-20)
@@ -69,29 +77,31 @@ def test_step_is_the_trapezoidal_rule_and_satisfies_motion(x64):
     assert float(jnp.max(jnp.abs(balance))) < 1e-6 * float(jnp.max(jnp.abs(model.mass * new.a)))
 
 
+@pytest.mark.slow
 def test_implicit_matches_explicit_on_undamaged_strip(x64):
     lattice, model, history = _strip(200, 8, periodic_y=True)
     x, _ = lattice.coordinates()
     u0 = np.zeros((2,) + lattice.shape)
     u0[0] = 1e-6 * np.exp(-(((x - 60e-3) / (10 * DX)) ** 2))
     state = jaxpd.initial_state(model, history, u0)
-    explicit = jaxpd.advance(model, state, DT, 400)
+    explicit = advance(model, state, DT, 400)
     implicit, iterations, residuals = advance_implicit(model, state, DT, 400, ImplicitNewmark())
     iterations = np.asarray(iterations)
     print(f"strip: BiCGSTAB iterations per step mean {iterations.mean():.3f}, max {iterations.max()}")
-    assert int(implicit.failed_step) == -1
+    assert int(implicit.failed_step) == -1 and bool(implicit.result == jaxpd.RESULTS.successful)
     assert np.all(iterations < 100) and iterations.max() <= 5
     assert float(jnp.max(residuals)) <= 1e-8
     assert _rel(implicit.u, explicit.u) < 1e-3  # 4.8e-4: the two schemes' O((ωΔt)²) period errors
 
 
+@pytest.mark.slow
 def test_prescribed_velocity_dofs_move_rigidly(x64):
     lattice, _, _ = _strip(30, 10)
     mask = np.zeros((2,) + lattice.shape, bool)
     mask[0, :, 0] = True  # left column pulled in −x
     _, model, history = _strip(30, 10, velocity_bc=(mask, np.where(mask, -0.5, 0.0)))
     state = jaxpd.initial_state(model, history)
-    explicit = jaxpd.advance(model, state, DT, 200)
+    explicit = advance(model, state, DT, 200)
     implicit, iterations, _ = advance_implicit(model, state, DT, 200)
     np.testing.assert_allclose(implicit.u[0, :, 0], -0.5 * 200 * DT, rtol=1e-12)
     assert float(jnp.max(jnp.abs(implicit.a[0, :, 0]))) == 0.0
@@ -100,6 +110,7 @@ def test_prescribed_velocity_dofs_move_rigidly(x64):
     assert _rel(implicit.u, explicit.u) < 1e-2
 
 
+@pytest.mark.slow
 def test_xfem_pytree_dofs_and_padded_rows(x64):
     lattice = jaxpd.Lattice.rectangle(10e-3, 6e-3, 0.5e-3, 1e-3)
     crack = jaxpd.Segment((0.0, 3e-3), (5e-3, 3e-3))  # between node rows and columns
@@ -111,7 +122,7 @@ def test_xfem_pytree_dofs_and_padded_rows(x64):
     model = eqx.tree_at(lambda m: m.mass, model, (model.mass[0], jnp.where(padded[:, None], 0.0, model.mass[1])))
     state = jaxpd.initial_state(model, history)
     dt = DT / 4  # the step load excites the mesh's top frequencies: keep the O((ωΔt)²) scheme gap small
-    explicit = jaxpd.advance(model, state, dt, 800)
+    explicit = advance(model, state, dt, 800)
     implicit, iterations, _ = advance_implicit(model, state, dt, 800)
     assert np.all(np.asarray(implicit.u[1])[padded] == 0)
     assert np.all(np.asarray(iterations) < 100)
@@ -119,6 +130,7 @@ def test_xfem_pytree_dofs_and_padded_rows(x64):
     assert _rel(implicit.u[1], explicit.u[1]) < 1e-2  # 6.0e-3
 
 
+@pytest.mark.slow
 def test_energy_is_conserved_without_breaking(x64):
     lattice, model, history = _strip(30, 20, s_c=1e6)  # no breaking
     state = _bump_state(lattice, model, history)
@@ -130,18 +142,7 @@ def test_energy_is_conserved_without_breaking(x64):
     assert drift < 1e-6  # 0.1 % asked; ~1e-10 measured (exact up to the solver tolerance)
 
 
-def _implicit_run(sim, scheme):
-    state, times, damages, iterations = sim.state, [0.0], [np.asarray(sim.model.damage(sim.state.bonds))], []
-    for _ in range(sim.n_steps // sim.dump_every):
-        state, its, _ = advance_implicit(sim.model, state, sim.dt, sim.dump_every, scheme)
-        iterations.append(np.asarray(its))
-        times.append(int(state.step) * sim.dt)
-        damages.append(np.asarray(sim.model.damage(state.bonds)))
-    assert int(state.failed_step) == -1
-    history = jaxpd.crack_history(np.asarray(times), np.stack(damages), sim.model.lattice, sim.cracks[0])
-    return history, np.concatenate(iterations)
-
-
+@pytest.mark.slow
 def test_branching_case1_implicit_matches_explicit_branch_point():
     sim = jaxpd.branching(1)
     assert sim.n_steps == 1840 and sim.dump_every == 80
@@ -149,11 +150,11 @@ def test_branching_case1_implicit_matches_explicit_branch_point():
     explicit_x = jaxpd.run(sim, progress=False).summary["branch_x_m"]
     explicit_wall = time.perf_counter() - start
     start = time.perf_counter()
-    history, iterations = _implicit_run(sim, ImplicitNewmark())
+    implicit = jaxpd.run(jaxpd.branching(1, scheme="implicit"), progress=False).summary
     implicit_wall = time.perf_counter() - start
-    implicit_x = float(history.branch_point[0])
+    implicit_x = implicit["branch_x_m"]
     print(f"case 1: explicit {explicit_wall:.1f} s, branch x {explicit_x * 1e3:.2f} mm; implicit "
           f"{implicit_wall:.1f} s, branch x {implicit_x * 1e3:.2f} mm; BiCGSTAB iterations per step mean "
-          f"{iterations.mean():.2f}, max {iterations.max()}")
-    assert np.all(iterations < 100)
-    assert explicit_x is not None and abs(implicit_x - explicit_x) <= 2 * sim.model.lattice.dx
+          f"{implicit['krylov_iterations_mean']:.2f}, max {implicit['krylov_iterations_max']}")
+    assert implicit["status"] == "ok" and implicit["krylov_iterations_max"] < 100
+    assert explicit_x is not None and abs(implicit_x - explicit_x) <= 2 * sim.lattice.dx

@@ -11,6 +11,7 @@ NOTEBOOKS = sorted((pathlib.Path(__file__).parent.parent / "notebooks").glob("*.
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
+@pytest.mark.slow
 def test_notebook_runs(path, monkeypatch):
     monkeypatch.setenv("JAXPD_NOTEBOOK_SMALL", "1")
     notebook = nbformat.read(path, as_version=4)

@@ -10,7 +10,8 @@ import pytest
 import jaxpd
 from jaxpd import plot
 from jaxpd.geometry import Lattice
-from jaxpd.io import REGIONS, DumpWriter
+from jaxpd.io.hdf5 import DumpWriter
+from jaxpd.model import REGIONS
 
 matplotlib.use("Agg")
 from matplotlib.collections import PathCollection, QuadMesh  # noqa: E402
@@ -120,6 +121,7 @@ def kw_file(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_kalthoff_winkler_paths(kw_file, tmp_path):
     data = jaxpd.read(kw_file)
     histories = [jaxpd.crack_history(data.times, data.damage, data.lattice, c) for c in data.cracks]
@@ -172,6 +174,7 @@ def convergence_files(tmp_path_factory):
     return root / "b1.h5", root / "b2.h5"
 
 
+@pytest.mark.slow
 def test_convergence(convergence_files, tmp_path):
     datas = [jaxpd.read(p) for p in convergence_files]
     histories = [jaxpd.crack_history(d.times, d.damage, d.lattice, d.cracks[0]) for d in datas]

@@ -6,17 +6,16 @@ import os
 import subprocess
 import sys
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from runs import advance
+
 import jaxpd
-from jaxpd import padding
-from jaxpd.integrate import advance
-from jaxpd.studies import delta_study, m_study, parameter_study
-from jaxpd.sweeps import plan_buckets, sweep
-from jaxpd.sweep_io import read_sweep
+from jaxpd.cases import delta_study, m_study, parameter_study
+from jaxpd.io.sweep_file import read_sweep
+from jaxpd.sweeps import padding, plan_buckets, sweep
 
 T_END = 24e-6  # the case-1 crack has grown ~15 mm by then
 
@@ -45,23 +44,25 @@ def test_vmapped_member_equals_lone_run_float64(x64):
     assert tips[0] <= tips[1] <= tips[2] and tips[0] < tips[2]  # a larger load drives the crack further
 
 
+@pytest.mark.slow
 def test_padding_to_a_larger_capacity_is_exact(x64):
     sim = jaxpd.branching(1, t_end=T_END, dtype="float64")
     wide = jaxpd.branching(1, horizon=6e-3, dx=1e-3, dtype="float64")
     cap = padding.union([padding.capacity_of(sim.model), padding.capacity_of(wide.model)])
     cap = padding.Capacity(shape=(cap.shape[0] + 5, cap.shape[1] + 3), offsets=cap.offsets)
     assert len(cap.offsets) > sim.model.pd.bonds.n_offsets
-    model, state = padding.pad_model(sim.model, cap), padding.pad_state(sim.state, sim.model, cap)
+    model, state = padding.pad_model(sim.model, cap, sim.lattice.dx), padding.pad_state(sim.state, sim.model, cap)
     plain = advance(sim.model, sim.state, sim.dt, sim.n_steps)
     padded = padding.unpad_state(advance(model, state, sim.dt, sim.n_steps), sim.model, cap)
     assert float(jnp.max(sim.model.damage(plain.bonds))) > 0.5
     for name in ("u", "v", "a", "bonds"):
         np.testing.assert_array_equal(np.asarray(getattr(padded, name)), np.asarray(getattr(plain, name)))
     full = advance(model, state, sim.dt, sim.n_steps)
-    ny, nx = sim.model.lattice.shape
+    ny, nx = sim.lattice.shape
     assert float(jnp.max(jnp.abs(full.u[:, ny:, :]))) == 0.0 and float(jnp.max(jnp.abs(full.u[:, :, nx:]))) == 0.0
 
 
+@pytest.mark.slow
 def test_mixed_horizons_in_one_bucket_equal_lone_runs(x64):
     sims = [jaxpd.branching(1, dx=1e-3, horizon=h, t_end=T_END, dtype="float64") for h in (3e-3, 4e-3)]
     result = sweep(sims, max_waste=10.0, batch_size=2, progress=False)
@@ -70,6 +71,7 @@ def test_mixed_horizons_in_one_bucket_equal_lone_runs(x64):
     _same_run(result.members[0], _alone(sims[0]))
 
 
+@pytest.mark.slow
 def test_coupled_members_equal_lone_runs(x64):
     sims = [jaxpd.crack_speed(1, model="coupled", load=load, t_end=T_END, dtype="float64") for load in (13e6, 14e6)]
     result = sweep(sims, batch_size=2, progress=False)
@@ -82,13 +84,25 @@ def test_coupled_members_equal_lone_runs(x64):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+@pytest.mark.slow
+def test_implicit_members_equal_lone_runs(x64):
+    """Sweeps take any scheme: implicit members of one program equal their lone implicit runs."""
+    sims = [jaxpd.branching(1, load=load, t_end=4e-6, dump_interval=2e-6, dtype="float64", scheme="implicit")
+            for load in (12e6, 13e6)]
+    result = sweep(sims, batch_size=2, progress=False)
+    assert len(result.buckets) == 1
+    for member, sim in zip(result.members, sims):
+        _same_run(member, _alone(sim))
+
+
+@pytest.mark.slow
 def test_float32_members_match_lone_runs():
     sims = [jaxpd.branching(1, load=load) for load in (12e6, 13e6)]
     result = sweep(sims, batch_size=2, progress=False)
     for member, sim in zip(result.members, sims):
         alone = _alone(sim)
         assert alone.summary["branch_x_m"] is not None
-        assert abs(member.summary["branch_x_m"] - alone.summary["branch_x_m"]) <= sim.model.lattice.dx
+        assert abs(member.summary["branch_x_m"] - alone.summary["branch_x_m"]) <= sim.lattice.dx
 
 
 def test_unstable_member_fails_alone(x64):
@@ -125,6 +139,7 @@ print(json.dumps(dict(same=bool(same), groups=[b["group_size"] for b in both.buc
 """
 
 
+@pytest.mark.slow
 def test_sharded_over_two_fake_devices_equals_unsharded():
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
     out = subprocess.run([sys.executable, "-c", _SHARDED], env=env, capture_output=True, text=True, check=True)
@@ -162,7 +177,7 @@ def test_sweep_file_and_table(tmp_path):
     for run, member in zip(data.runs, result.members):
         np.testing.assert_array_equal(run.damage, member.damage)
         np.testing.assert_array_equal(run.times, member.times)
-        assert run.summary["status"] == "ok" and run.lattice == member.simulation.model.lattice
+        assert run.summary["status"] == "ok" and run.lattice == member.simulation.lattice
     assert data.table == json.loads(json.dumps(result.table()))
     with pytest.raises(ValueError, match="sweep file"):
         jaxpd.read(out)
@@ -184,8 +199,6 @@ def test_bad_sweep_input():
         sweep([sim], batch_size=0)
     with pytest.raises(ValueError, match="max_waste must be >= 0"):
         sweep([sim], max_waste=-1)
-    with pytest.raises(ValueError, match="explicit scheme"):
-        sweep([jaxpd.branching(1, t_end=1e-6, scheme="implicit")])
     with pytest.raises(ValueError, match="parameter must be one of"):
         parameter_study("branching", "colour", [1])
     with pytest.raises(ValueError, match="at least one member"):
@@ -194,6 +207,7 @@ def test_bad_sweep_input():
         parameter_study("branching", "material", ["glass"])
 
 
+@pytest.mark.slow
 def test_batch_size_bounds_groups_and_keeps_results(x64):
     sims = [jaxpd.branching(1, load=load, t_end=8e-6, dtype="float64") for load in (11e6, 12e6, 13e6)]
     whole = sweep(sims, batch_size=3, progress=False)
@@ -205,6 +219,7 @@ def test_batch_size_bounds_groups_and_keeps_results(x64):
         np.testing.assert_array_equal(np.asarray(a.state.u), np.asarray(c.state.u))
 
 
+@pytest.mark.slow
 def test_sweep_command(tmp_path):
     out = tmp_path / "loads.h5"
     run = subprocess.run([sys.executable, "-m", "jaxpd.cli", "sweep", "load", "branching", "--values", "11e6,13e6",

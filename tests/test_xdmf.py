@@ -7,8 +7,9 @@ import pytest
 
 import jaxpd
 from jaxpd.geometry import Lattice
-from jaxpd.io import REGIONS, DumpWriter
-from jaxpd.xdmf import write_xdmf
+from jaxpd.io.hdf5 import DumpWriter
+from jaxpd.model import REGIONS
+from jaxpd.io.xdmf import data_path, write_xdmf
 
 
 def _read_back(xdmf):
@@ -41,7 +42,7 @@ def test_run_round_trip(tmp_path):
     out = tmp_path / "run.h5"
     jaxpd.run(jaxpd.branching(1, t_end=4e-6), out, save_displacement=True, progress=False)
     xdmf = write_xdmf(out)
-    assert xdmf == tmp_path / "run.xdmf" and f'"HDF">run.h5:/' in xdmf.read_text()
+    assert xdmf == tmp_path / "run.xdmf" and '"HDF">run.xdmf.h5:/' in xdmf.read_text()
     steps = _check(xdmf, out)
     np.testing.assert_allclose([t for t, _, _ in steps], [0.0, 2e-6, 4e-6], rtol=1e-12)
     assert np.abs(steps[-1][1]["displacement"]).max() > 0
@@ -59,10 +60,12 @@ def test_file_being_appended(tmp_path):
     rng = np.random.default_rng(0)
     for k in range(3):
         writer.append(k * 1e-6, k, k, rng.random(lattice.shape, np.float32))
-        assert write_xdmf(h5, xdmf) == xdmf
+        assert write_xdmf(h5, xdmf, overwrite=True) == xdmf
         assert len(_check(xdmf, h5)) == k + 1
     writer.finish({})
-    assert "../a.h5:/xdmf/damage/2" in xdmf.read_text()
+    assert "a.xdmf.h5:/damage/2" in xdmf.read_text()
+    with h5py.File(data_path(xdmf), "r") as views:
+        assert views["damage/2"].virtual_sources()[0].file_name == "../a.h5"
     points, cells, _ = _read_back(xdmf)
     np.testing.assert_array_equal(points[cells[0].data[0], :2] / 1e-3, [[0.5, 0.5], [1.5, 0.5], [1.5, 1.5], [0.5, 1.5]])
 
@@ -72,5 +75,5 @@ def test_not_jaxpd(tmp_path):
     h5py.File(bad, "w").close()
     with pytest.raises(ValueError, match="not a jaxpd output file"):
         write_xdmf(bad)
-    with pytest.raises(ValueError, match="not a writable HDF5 file"):
+    with pytest.raises(ValueError, match="not a readable HDF5 file"):
         write_xdmf(tmp_path / "missing.h5")

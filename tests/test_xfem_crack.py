@@ -89,7 +89,7 @@ def edge_crack_ki(n_el: int, aw: float, sigma=1e6) -> float:
     return k_i / (sigma * np.sqrt(np.pi * a) * tada(aw))
 
 
-@pytest.mark.parametrize("aw", [0.3, 0.5])
+@pytest.mark.parametrize("aw", [0.3, pytest.param(0.5, marks=pytest.mark.slow)])
 def test_edge_crack_stress_intensity_converges(aw):
     errors = [abs(edge_crack_ki(n, aw) - 1) for n in (25, 45, 85)]
     assert errors[-1] < 0.05

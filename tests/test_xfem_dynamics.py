@@ -10,7 +10,8 @@ from jaxpd.materials import duran50, longitudinal_speed
 import equinox as eqx
 
 from jaxpd import xfem
-from jaxpd.integrate import advance, initial_state
+from jaxpd.solve import initial_state
+from runs import advance
 from jaxpd.xfem.model import build_xfem_model
 
 DX = 1e-3
@@ -66,7 +67,7 @@ def test_lumped_mass_off_centre_cut():
 def test_longitudinal_pulse_speed():
     """u_y held at 0 (plane-wave conditions): a right-going Gaussian travels at c_L = sqrt(E/(ρ(1-ν²))).
 
-    Runs through the shared central-difference scan (:func:`jaxpd.advance`) with an XFEMModel.
+    Runs through the shared central-difference scan (:func:`jaxpd.simulate`) with an XFEMModel.
     """
     mat = duran50()
     lat = Lattice(nx=400, ny=3, dx=DX, thickness=float(mat.thickness))

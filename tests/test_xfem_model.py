@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import jaxpd
-from jaxpd.io import REGIONS
+from jaxpd.model import REGIONS
 from jaxpd.materials import longitudinal_speed
 from jaxpd.xfem import build_xfem_model
 
@@ -32,7 +32,8 @@ def test_fully_cut_lattice_critical_step(cut_plate):
 
 def test_paper_step_runs_stably_and_crack_opens(cut_plate, tmp_path):
     mat, lattice, model, history = cut_plate
-    sim = jaxpd.make_simulation("xfem_strip", model, history, dt=25e-9, t_end=10e-6, dump_interval=2e-6)
+    sim = jaxpd.make_simulation("xfem_strip", model, history, lattice=lattice, dt=25e-9, t_end=10e-6,
+                                dump_interval=2e-6)
     result = jaxpd.run(sim, tmp_path / "x.h5", save_displacement=True, progress=False)
     uy = np.asarray(result.state.u[0][1])
     assert np.all(np.isfinite(uy))
@@ -46,6 +47,7 @@ def test_paper_step_runs_stably_and_crack_opens(cut_plate, tmp_path):
 
 
 def test_step_above_critical_is_refused(cut_plate):
-    _, _, model, history = cut_plate
+    _, lattice, model, history = cut_plate
     with pytest.raises(ValueError, match="dt must be <= the stable step"):
-        jaxpd.make_simulation("xfem_strip", model, history, dt=2 * model.stable_dt(), t_end=1e-6, dump_interval=1e-7)
+        jaxpd.make_simulation("xfem_strip", model, history, lattice=lattice, dt=2 * model.stable_dt(), t_end=1e-6,
+                              dump_interval=1e-7)

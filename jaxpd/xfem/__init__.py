@@ -24,5 +24,6 @@ from jaxpd.xfem.stability import max_eigenvalue as max_eigenvalue
 from jaxpd.xfem.static import StaticSolution as StaticSolution
 from jaxpd.xfem.static import assemble_stiffness as assemble_stiffness
 from jaxpd.xfem.static import solve_static as solve_static
+from jaxpd.xfem.model import AbstractLumpedModel as AbstractLumpedModel
 from jaxpd.xfem.model import XFEMModel as XFEMModel
 from jaxpd.xfem.model import build_xfem_model as build_xfem_model

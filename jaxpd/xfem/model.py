@@ -1,4 +1,4 @@
-"""A pure-XFEM plate as a model for the shared integrator (:mod:`jaxpd.integrate`) and runner.
+"""A pure-XFEM plate as a model of the contract (:mod:`jaxpd.model`), and what the models with XFE blocks share.
 
 Dofs are the pair ``(u, a)``: standard nodal displacements ``(2, ny, nx)`` and the enriched-dof
 table ``(capacity, 2)`` (m). There are no bonds: damage is zero and the crack is the stationary
@@ -15,24 +15,52 @@ import numpy as np
 from jaxpd.checks import require
 from jaxpd.geometry import Lattice, Segment
 from jaxpd.materials import Material
+from jaxpd.model import REGIONS, AbstractModel
 from jaxpd.xfem.cut import classify
 from jaxpd.xfem.element import q4_stiffness
 from jaxpd.xfem.enrichment import Enrichment, build_enrichment, internal_force
-from jaxpd.xfem.mass import inverse_mass, lumped_mass
+from jaxpd.xfem.mass import lumped_mass
 from jaxpd.xfem.stability import critical_time_step
 
 
-class LumpedModel(eqx.Module):
-    """Fields and properties shared by the models whose dofs include XFE blocks (lumped masses).
+class AbstractLumpedModel(AbstractModel):
+    """What the models whose dofs include XFE blocks (lumped masses) share.
 
-    - ``lattice`` (static), ``material``.
-    - ``element_stiffness``: ``(8, 8)`` standard Q4 stiffness (N/m); ``enrichment``: the enriched blocks.
-    - ``mass`` (kg), ``load`` (N, constant from t = 0), ``free`` (1 free, 0 prescribed velocity),
-      ``velocity`` (m/s, prescribed values): pytrees shaped like the dofs.
-    - ``critical_dt``: static, the stable step (s).
+    Fields of every such model: ``element_stiffness`` ``(8, 8)`` standard Q4 stiffness (N/m),
+    ``enrichment`` (the enriched blocks) and ``critical_dt`` (the stable step, s, a scalar array
+    found by power iteration at build time), besides the contract's.
     """
 
-    lattice: Lattice = eqx.field(static=True)
+    element_stiffness: eqx.AbstractVar[jnp.ndarray]
+    enrichment: eqx.AbstractVar[Enrichment]
+    critical_dt: eqx.AbstractVar[jnp.ndarray]
+
+    def overflow(self) -> jnp.ndarray:
+        return jnp.asarray(self.enrichment.overflow)
+
+    def stable_dt(self) -> float:
+        return float(self.critical_dt)
+
+    def _scale_elements(self, E):
+        """The model with every element stiffness (standard and enriched, all ∝ E at fixed ν)
+        scaled to Young's modulus ``E`` (Pa), and its stable step by sqrt(E_old / E)."""
+        ratio = jnp.asarray(E, self.dtype) / jnp.asarray(self.material.E, self.dtype)
+        e = self.enrichment
+        return eqx.tree_at(
+            lambda m: (m.element_stiffness, m.enrichment.heaviside.stiffness, m.enrichment.tip.stiffness,
+                       m.critical_dt),
+            self, (self.element_stiffness * ratio, e.heaviside.stiffness * ratio, e.tip.stiffness * ratio,
+                   self.critical_dt / jnp.sqrt(ratio)))
+
+
+class XFEMModel(AbstractLumpedModel):
+    """Q4 XFEM on the lattice, explicit dynamics with lumped masses (paper §3, Eq. 21) (final).
+
+    Dofs are ``(standard (2, ny, nx), enriched (capacity, 2))``; ``critical_dt`` is the
+    central-difference limit 2/sqrt(λ_max(M⁻¹K)) by power iteration (s). There are no bonds:
+    damage is zero and the crack is the stationary enrichment.
+    """
+
     material: Material
     element_stiffness: jnp.ndarray
     enrichment: Enrichment
@@ -40,48 +68,11 @@ class LumpedModel(eqx.Module):
     load: tuple
     free: tuple
     velocity: tuple
-    critical_dt: float = eqx.field(static=True)
-
-    @property
-    def dtype(self):
-        return self.element_stiffness.dtype
-
-    @property
-    def inverse_mass(self) -> tuple:
-        """1/m per dof (1/kg), 0 for massless (padded) dofs."""
-        return jax.tree.map(inverse_mass, self.mass)
-
-    def stable_dt(self) -> float:
-        return self.critical_dt
-
-
-class XFEMModel(LumpedModel):
-    """Q4 XFEM on the lattice, explicit dynamics with lumped masses (paper §3, Eq. 21).
-
-    Dofs are ``(standard (2, ny, nx), enriched (capacity, 2))``; ``critical_dt`` is the
-    central-difference limit 2/sqrt(λ_max(M⁻¹K)) by power iteration (s). Fields: see
-    :class:`LumpedModel`.
-    """
-
-    @property
-    def n_bonds(self) -> int:
-        return 0
-
-    @property
-    def n_pd_nodes(self) -> int:
-        return 0
-
-    @property
-    def n_xfe_nodes(self) -> int:
-        return self.lattice.n_nodes
-
-    @property
-    def n_cut_elements(self) -> int:
-        return int(np.sum(np.asarray(self.enrichment.heaviside.nodes)[:, 0] < self.lattice.n_nodes))
+    critical_dt: jnp.ndarray
 
     def internal_force(self, dofs, history):
         """Restoring force −K d on both dof blocks (N); the (empty) history passes through."""
-        f_u, f_a = internal_force(dofs[0], dofs[1], self.element_stiffness, self.enrichment)
+        f_u, f_a = self.stiffness(dofs, history)
         return (-f_u, -f_a), history
 
     def stiffness(self, dofs, history):
@@ -89,19 +80,45 @@ class XFEMModel(LumpedModel):
         return internal_force(dofs[0], dofs[1], self.element_stiffness, self.enrichment)
 
     def damage(self, history) -> jnp.ndarray:
-        return jnp.zeros(self.lattice.shape, self.dtype)
+        return jnp.zeros(self.mass[0].shape[1:], self.dtype)
 
     def n_broken(self, history) -> jnp.ndarray:
         return jnp.zeros((), self.dtype)
-
-    def region(self) -> np.ndarray:
-        """Region id per node ``(ny, nx)``: all XFE (:data:`jaxpd.io.REGIONS`)."""
-        return np.ones(self.lattice.shape, np.int8)
 
     def grid_displacement(self, dofs) -> jnp.ndarray:
         """Standard nodal displacements ``(2, ny, nx)`` (m): exactly the displacement at the nodes,
         since the shifted enrichment vanishes there."""
         return dofs[0]
+
+    def with_parameters(self, *, E=None, s_c=None, G_c=None, load_scale=None) -> "XFEMModel":
+        require(s_c is None, "an XFEM model has no bonds: s_c does not apply (give G_c to change the material's)")
+        model = self if E is None else self._scale_elements(E)
+        material = self.material
+        if E is not None:
+            material = eqx.tree_at(lambda m: m.E, material, jnp.asarray(E))
+        if G_c is not None:
+            material = eqx.tree_at(lambda m: m.G_c, material, jnp.asarray(G_c))
+        model = eqx.tree_at(lambda m: m.material, model, material)
+        if load_scale is not None:
+            model = eqx.tree_at(lambda m: m.load, model, jax.tree.map(lambda f: f * load_scale, model.load))
+        return model
+
+    def parameters(self) -> dict:
+        return dict(E=self.material.E, s_c=None, G_c=self.material.G_c)
+
+    def region(self) -> np.ndarray:
+        """All nodes are XFE."""
+        return np.full(self.mass[0].shape[1:], REGIONS["xfe"], np.int8)
+
+    def counts(self) -> dict:
+        ny, nx = self.mass[0].shape[1:]
+        return dict(n_bonds=0, n_pd_nodes=0, n_xfe_nodes=ny * nx, n_cut_elements=cut_elements(self.enrichment))
+
+
+def cut_elements(enrichment: Enrichment) -> int:
+    """Number of Heaviside-enriched (cut) elements of ``enrichment`` (host int)."""
+    ny, nx = enrichment.shape
+    return int(np.sum(np.asarray(enrichment.heaviside.nodes)[:, 0] < ny * nx))
 
 
 def build_xfem_model(
@@ -142,7 +159,6 @@ def build_xfem_model(
 
     dt_crit = float(jax.jit(lambda x: critical_time_step(stiffness, mass, x, power_iterations))(x0))
     model = XFEMModel(
-        lattice=lattice,
         material=material,
         element_stiffness=k_e,
         enrichment=enrichment,
@@ -150,6 +166,6 @@ def build_xfem_model(
         load=(jnp.asarray(np.zeros(shape) if load is None else load, dtype), zeros_a),
         free=(jnp.asarray(~np.asarray(mask, bool), dtype), jnp.ones_like(zeros_a)),
         velocity=(jnp.asarray(np.where(mask, vel, 0.0), dtype), zeros_a),
-        critical_dt=dt_crit,
+        critical_dt=np.asarray(dt_crit, float),
     )
     return model, None

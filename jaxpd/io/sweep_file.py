@@ -16,11 +16,12 @@ from __future__ import annotations
 import dataclasses
 import json
 
-import h5py
 import numpy as np
 
 from jaxpd._version import __version__
-from jaxpd.io import SWEEP_FORMAT, RunData, append_dump, create_run, open_readonly, read_run
+from jaxpd.checks import require
+from jaxpd.io.hdf5 import SWEEP_FORMAT, RunData, append_dump, create_run, read_file, read_run
+from jaxpd.io.output import create_hdf5
 
 
 def _member_name(index: int) -> str:
@@ -31,12 +32,13 @@ class SweepWriter:
     """Write the members of a sweep into one new HDF5 file.
 
     ``members``: one ``(label, lattice, case, config, region)`` per member; ``study``: a
-    JSON-serialisable description of the sweep.
+    JSON-serialisable description of the sweep. An existing ``path`` is refused unless
+    ``overwrite`` (:func:`jaxpd.io.output.create_hdf5`).
     """
 
-    def __init__(self, path, members, *, study: dict):
+    def __init__(self, path, members, *, study: dict, overwrite=False):
         self.path = str(path)
-        self.file = h5py.File(self.path, "w")
+        self.file = create_hdf5(path, overwrite=overwrite)
         self.file.attrs.update(format=SWEEP_FORMAT, version=__version__, study=json.dumps(study))
         for k, (label, lattice, case, config, region) in enumerate(members):
             g = self.file.create_group(_member_name(k))
@@ -81,18 +83,20 @@ class SweepData:
 
 def is_sweep_file(path) -> bool:
     """Whether ``path`` is a jaxpd sweep file (ValueError if it is not a readable HDF5 file)."""
-    with open_readonly(path) as f:
-        return f.attrs.get("format") == SWEEP_FORMAT
+    return read_file(path, lambda f: f.attrs.get("format") == SWEEP_FORMAT)
 
 
 def read_sweep(path) -> SweepData:
     """Read a sweep file (also an unfinished one); ValueError if it is not one."""
-    with open_readonly(path) as f:
-        if f.attrs.get("format") != SWEEP_FORMAT or "members" not in f:
-            raise ValueError(f"file {path!s} is not a jaxpd sweep file (no jaxpd-sweep format attribute)")
+
+    def sweep(f):
+        require(f.attrs.get("format") == SWEEP_FORMAT and "members" in f,
+                f"file {path!s} is not a jaxpd sweep file (no jaxpd-sweep format attribute)")
         groups = [f["members"][name] for name in sorted(f["members"])]
         return SweepData(
             path=str(path), version=str(f.attrs.get("version", "")), study=json.loads(f.attrs.get("study", "{}")),
             table=json.loads(f.attrs.get("table", "[]")), labels=[str(g.attrs["label"]) for g in groups],
             status=[str(g.attrs["status"]) for g in groups], runs=[read_run(g, path) for g in groups],
         )
+
+    return read_file(path, sweep)

@@ -1,10 +1,10 @@
 """Sweeps: many simulations run as a few vmapped programs, with per-member status.
 
 :func:`sweep` groups the members into *buckets* of one padded shape (:func:`plan_buckets`), runs
-each bucket as one batched program (:mod:`jaxpd.batch`) sharded over the available devices, and
+each bucket as one batched program (:mod:`jaxpd.sweeps.batch`) sharded over the available devices, and
 returns one unpadded result per member. A member whose state stops being finite is marked failed
 and frozen; the others go on. Pure-PD members of different lattice size or horizon share a bucket
-when padding them to a common capacity (:mod:`jaxpd.padding`) wastes at most ``max_waste`` of the
+when padding them to a common capacity (:mod:`jaxpd.sweeps.padding`) wastes at most ``max_waste`` of the
 bucket's work; other models (coupled, XFEM) share a bucket only with members of identical shapes.
 """
 
@@ -19,23 +19,24 @@ from typing import Sequence
 import jax
 import numpy as np
 
-from jaxpd import batch, padding
-from jaxpd.checks import require
-from jaxpd.io import DAMAGE_DTYPE
+from jaxpd.checks import require, warn
+from jaxpd.io.hdf5 import DAMAGE_DTYPE
 from jaxpd.observe import CrackHistory
-from jaxpd.runner import summarize_simulation
-from jaxpd.simulation import Simulation
+from jaxpd.run import Simulation, summarize_simulation
+from jaxpd.solve import RESULTS
+from jaxpd.sweeps import batch, padding
 
 
 @dataclasses.dataclass
 class MemberResult:
     """One member of a sweep.
 
-    - ``label``; ``simulation`` (unpadded); ``status``: ``"ok"`` or ``"failed"``; ``failed_step``:
-      the first unstable step of a failed member (see :func:`jaxpd.integrate.healthy`), else None.
+    - ``label``; ``simulation`` (unpadded); ``status``: ``"ok"`` or ``"failed"``; ``result``: the
+      member's :class:`~jaxpd.solve.RESULTS` message (empty when ok); ``failed_step``: the first
+      bad step of a failed member, else None.
     - ``times`` ``(n_dumps,)`` (s), ``damage`` ``(n_dumps, ny, nx)`` float32, ``n_broken``: the
       dumps (a failed member keeps those before its failure); ``cracks``, ``summary``: as
-      :class:`jaxpd.runner.Result`.
+      :class:`jaxpd.run.Result`.
     - ``state``: the final state (the unpadded model's layout); ``bucket``: the index of its bucket;
       ``wall_s``: the bucket's wall time divided among its members (s).
     """
@@ -43,6 +44,7 @@ class MemberResult:
     label: str
     simulation: Simulation
     status: str
+    result: str
     failed_step: int | None
     times: np.ndarray
     damage: np.ndarray
@@ -95,8 +97,8 @@ def _kind(sim: Simulation):
     their exact structure."""
     model = sim.model
     if padding.paddable(model):
-        return ("pd", str(model.dtype), model.pd.rule)
-    return ("exact", batch.structure((batch.uniform_metadata(model), sim.state)))
+        return ("pd", str(model.dtype), model.pd.rule, sim.scheme)
+    return ("exact", batch.structure((model, sim.state)), sim.scheme)
 
 
 def _work(capacity: padding.Capacity, n_steps: int) -> int:
@@ -156,11 +158,10 @@ class _Bucket:
         self.capacity = None
         if padding.paddable(sims[0].model):
             self.capacity = padding.union(padding.capacity_of(s.model) for s in sims)
-            models = [padding.pad_model(s.model, self.capacity) for s in sims]
+            models = [padding.pad_model(s.model, self.capacity, s.lattice.dx) for s in sims]
             states = [padding.pad_state(s.state, s.model, self.capacity) for s in sims]
         else:
             models, states = [s.model for s in sims], [s.state for s in sims]
-        models = [batch.uniform_metadata(m) for m in models]
         n_slots = group_size * math.ceil(len(sims) / group_size)
         spare = n_slots - len(sims)  # copies of the first member fill the last group; never reported
         self.group_size = group_size
@@ -170,6 +171,7 @@ class _Bucket:
                                            + [np.asarray(sims[0].dt, sims[0].model.dtype)] * spare, group_size), mesh)
         self.spare = spare
         self.mesh = mesh
+        self.scheme = sims[0].scheme
         self.done = [0] * len(sims)
         self.failed: list[int | None] = [None] * len(sims)
 
@@ -183,13 +185,18 @@ class _Bucket:
         slots = quotas + [quotas[0]] * self.spare
         masked = any(q != n_steps for q in slots)
         q = batch.shard(batch.stack([np.int32(v) for v in slots], self.group_size), self.mesh)
-        self.states = batch.advance_batch(self.models, self.states, self.dts, q, n_steps=n_steps, masked=masked)
+        self.states = batch.advance_batch(self.models, self.states, self.scheme, self.dts, q, n_steps=n_steps,
+                                          masked=masked)
         failed = np.asarray(self.states.failed_step).reshape(-1)
         for k, quota in enumerate(quotas):
             if quota:
                 self.done[k] += quota
                 if failed[k] >= 0:
                     self.failed[k] = int(failed[k])
+
+    def result(self, k: int) -> str:
+        """Member ``k``'s :class:`~jaxpd.solve.RESULTS` message (empty when it is healthy)."""
+        return RESULTS[batch.member(self.states.result, k, self.group_size)]
 
     def observe(self) -> list[tuple[np.ndarray, int]]:
         """``(damage (ny, nx), n_broken)`` of every member, unpadded."""
@@ -199,7 +206,7 @@ class _Bucket:
         return [(self._crop(damage[k], s), int(round(float(broken[k])))) for k, s in enumerate(self.sims)]
 
     def _crop(self, field, sim):
-        return field if self.capacity is None else padding.crop(field, sim.model.lattice.shape)
+        return field if self.capacity is None else padding.crop(field, sim.lattice.shape)
 
     def final_state(self, k: int):
         state = batch.member(self.states, k, self.group_size)
@@ -210,13 +217,15 @@ class _Bucket:
 
 def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None = None, batch_size: int | None = None,
           max_waste: float = 0.25, devices=None, progress: bool | None = None,
-          study: dict | None = None) -> SweepResult:
+          study: dict | None = None, overwrite: bool = False) -> SweepResult:
     """Run ``sims`` as batched programs; one result per member, in order.
 
     **Arguments**
 
-    - ``sims``: the members (explicit scheme), e.g. from :mod:`jaxpd.studies` or the case functions.
-    - ``out``: HDF5 file (one group per member, see :mod:`jaxpd.sweep_io`), or None.
+    - ``sims``: the members, e.g. from :mod:`jaxpd.cases.studies` or the case functions; members
+      share a bucket only when they use the same scheme.
+    - ``out``: HDF5 file (one group per member, see :mod:`jaxpd.io.sweep_file`), or None; an
+      existing file is refused unless ``overwrite`` (never one another process has open).
     - ``labels``: a name per member (default ``"<case>[k]"``).
     - ``batch_size``: members vmapped together (bounds the working memory; default: a whole
       bucket on accelerators, one member per device on the CPU, where that is fastest); the
@@ -228,18 +237,18 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
       written to ``out``.
 
     Every member keeps its own time step, step count and dump interval. A member whose state
-    stops being finite is reported ``"failed"`` (with its first bad step) and the others finish.
+    stops being healthy (:class:`~jaxpd.solve.RESULTS`) is reported ``"failed"`` (with its first
+    bad step) and the others finish. Warnings of a member's summary are issued as
+    :class:`~jaxpd.checks.JaxpdWarning` naming its label.
     """
     sims = list(sims)
     require(len(sims) > 0, "sweep needs at least one member")
     labels = [f"{s.name}[{k}]" for k, s in enumerate(sims)] if labels is None else list(labels)
     require(len(labels) == len(sims), f"labels must have one entry per member ({len(sims)}), got {len(labels)}")
-    for k, s in enumerate(sims):
-        require(s.scheme == "explicit", f"sweep members must use the explicit scheme; member {k} uses {s.scheme!r}")
     require(batch_size is None or (isinstance(batch_size, int) and batch_size >= 1),
             f"batch_size must be an integer >= 1, got {batch_size!r}")
     devices = list(jax.devices() if devices is None else devices)
-    writer = _writer(out, sims, labels, study)
+    writer = _writer(out, sims, labels, study, overwrite)
     plan = plan_buckets(sims, max_waste)
     results: list[MemberResult | None] = [None] * len(sims)
     bar = _progress(sum(s.n_steps for s in sims), progress)
@@ -261,6 +270,8 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
                 results[k] = _member_result(sims[k], labels[k], bucket, j, records[j], b, wall / len(members))
                 if writer is not None:
                     writer.finish_member(k, results[k].summary)
+                for message in results[k].summary.get("warnings", []):
+                    warn(f"{labels[k]}: {message}")
         result = SweepResult(members=results, buckets=buckets, wall_s=time.perf_counter() - start)
         if writer is not None:
             writer.finish(result.table())
@@ -272,13 +283,13 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
     return result
 
 
-def _writer(out, sims, labels, study):
+def _writer(out, sims, labels, study, overwrite):
     if out is None:
         return None
-    from jaxpd.sweep_io import SweepWriter
+    from jaxpd.io.sweep_file import SweepWriter
 
-    members = [(label, s.model.lattice, s.name, s.config, s.model.region()) for label, s in zip(labels, sims)]
-    return SweepWriter(out, members, study=dict(study or {}, labels=list(labels)))
+    members = [(label, s.lattice, s.name, s.config, s.model.region()) for label, s in zip(labels, sims)]
+    return SweepWriter(out, members, study=dict(study or {}, labels=list(labels)), overwrite=overwrite)
 
 
 def _progress(total: int, enabled: bool | None):
@@ -324,8 +335,9 @@ def _member_result(sim: Simulation, label: str, bucket: _Bucket, j: int, records
     broken = np.asarray([r[2] for r in records])
     failed = bucket.failed[j]
     status = "ok" if failed is None else "failed"
-    extra = {} if failed is None else dict(failed_step=failed, failed_time_s=failed * sim.dt)
+    result = bucket.result(j)
+    extra = {} if failed is None else dict(failed_step=failed, failed_time_s=failed * sim.dt, result=result)
     summary, histories = summarize_simulation(sim, times, damage, wall_s=wall, status=status, label=label, **extra)
-    return MemberResult(label=label, simulation=sim, status=status, failed_step=failed, times=times, damage=damage,
+    return MemberResult(label=label, simulation=sim, status=status, result=result, failed_step=failed, times=times, damage=damage,
                         n_broken=broken, cracks=histories, summary=summary, state=bucket.final_state(j), bucket=b,
                         wall_s=wall)

@@ -1,6 +1,6 @@
 """Gradient-based calibration of the critical stretch (or G_c) against measured crack speeds.
 
-The simulated observable is the smooth crack-tip x position (:func:`~jaxpd.differentiable.soft_tip_x`)
+The simulated observable is the smooth crack-tip x position (:func:`~jaxpd.grad.soft_tip_x`)
 at every dump; a run is differentiated in forward mode (one parameter: memory independent of the
 number of steps) with a differentiable breaking rule, and optax updates log(parameter), which
 keeps it positive. The fitted value is verified with a hard-breaking run.
@@ -10,21 +10,16 @@ from __future__ import annotations
 
 import dataclasses
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxpd.breaking import BreakingRule, StraightThroughBreaking
 from jaxpd.checks import require, require_choice, require_positive
-from jaxpd.differentiable import (
-    observe_run, observe_run_reverse, soft_tip_x, tip_observable, window_slope, with_parameters,
-)
-from jaxpd.integrate import initial_state
-from jaxpd.materials import critical_stretch
-from jaxpd.runner import run
-from jaxpd.simulation import Simulation
+from jaxpd.grad.observables import observe_run, observe_run_reverse, soft_tip_x, tip_observable, window_slope
+from jaxpd.pd.breaking import BreakingRule, StraightThroughBreaking
+from jaxpd.run import Simulation, run
+from jaxpd.solve import DirectAdjoint, RecursiveCheckpointAdjoint
 
 PARAMETERS = ("s_c", "G_c")
 
@@ -50,7 +45,7 @@ class MeanSpeed:
 @dataclasses.dataclass
 class Calibration:
     """Result of :func:`calibrate`: fitted ``value``, ``history`` of (value, loss) per step,
-    and ``verification``, the hard-breaking :class:`~jaxpd.runner.Result` at the fitted value."""
+    and ``verification``, the hard-breaking :class:`~jaxpd.run.Result` at the fitted value."""
 
     parameter: str
     value: float
@@ -73,14 +68,14 @@ def dump_times(sim: Simulation) -> np.ndarray:
 
 def synthetic_target(sim: Simulation, s_c=None) -> SpeedHistory:
     """Crack-speed history of a hard-breaking run of ``sim`` at critical stretch ``s_c``
-    (default: ``sim``'s own), measured with :func:`~jaxpd.differentiable.soft_tip_x`.
+    (default: ``sim``'s own), measured with :func:`~jaxpd.grad.soft_tip_x`.
 
     ``speeds[0]`` is NaN, ``speeds[l]`` (m/s) the tip advance over dump interval l divided by
     its length: the target of a recovery test of :func:`calibrate`.
     """
-    model = sim.model if s_c is None else with_parameters(sim.model, s_c=s_c)
+    model = sim.model if s_c is None else sim.model.with_parameters(s_c=s_c)
     result = run(dataclasses.replace(sim, model=model), progress=False)
-    tip = jax.jit(lambda d: soft_tip_x(d, sim.model.lattice, sim.cracks[0]))
+    tip = jax.jit(lambda d: soft_tip_x(d, sim.lattice, sim.cracks[0]))
     tips = np.array([float(tip(d)) for d in result.damage])
     times = dump_times(sim)
     require(len(times) == len(result.times), "synthetic_target needs t_end to be a whole number of dump intervals")
@@ -99,9 +94,7 @@ def mean_speed(times, speeds, t_start: float, t_end: float) -> float:
 
 def with_rule(sim: Simulation, rule: BreakingRule):
     """``(model, history0)``: ``sim``'s model with breaking ``rule`` and its initial bond history."""
-    intact = np.asarray(sim.model.pd.weights(sim.state.bonds)) > 0.5
-    model = eqx.tree_at(lambda m: m.pd.rule, sim.model, rule)
-    return model, rule.initial(intact, model.dtype)
+    return sim.model.with_breaking_rule(rule, sim.state.bonds)
 
 
 def tip_history(sim: Simulation, s_c, rule: BreakingRule) -> jnp.ndarray:
@@ -111,40 +104,42 @@ def tip_history(sim: Simulation, s_c, rule: BreakingRule) -> jnp.ndarray:
     """
     require(sim.n_steps % sim.dump_every == 0, "calibration needs t_end to be a whole number of dump intervals")
     model, history0 = with_rule(sim, rule)
-    return _tips(sim, model, history0, s_c)
+    return _tips(sim, model.with_parameters(s_c=s_c), history0)
 
 
-def _tips(sim, model, history0, s_c):
-    model = with_parameters(model, s_c=s_c)
-    return observe_run(model, initial_state(model, history0), sim.dt, sim.n_steps // sim.dump_every,
-                       sim.dump_every, tip_observable(sim.model.lattice, sim.cracks[0]))
+def _tips(sim, model, history0):
+    return observe_run(model, sim.scheme.init(model, history0), sim.dt, sim.n_steps // sim.dump_every,
+                       sim.dump_every, tip_observable(sim.lattice, sim.cracks[0]), scheme=sim.scheme)
 
 
 def speed_function(sim: Simulation, rule: BreakingRule, t_start: float, t_end: float, *, checkpoint: bool = True,
                    snapshots: int | None = None):
     """``(f, model, history0)``: ``f(model, history0, theta)`` is the soft mean crack speed (m/s),
-    :func:`~jaxpd.differentiable.window_slope` over ``[t_start, t_end]`` (s) of the smooth tip
+    :func:`~jaxpd.grad.window_slope` over ``[t_start, t_end]`` (s) of the smooth tip
     at every dump, of ``sim`` run with ``rule``; ``theta`` ``(3,)`` = (s_c, E in Pa, load scale).
 
     ``model`` and ``history0`` (``sim``'s, with ``rule``) are arguments rather than constants, so
-    jitted versions of ``f`` count them in their memory and compile fast. ``checkpoint`` as in
-    :func:`~jaxpd.differentiable.observe_run`; with ``snapshots`` (an int) ``f`` runs through
-    :func:`~jaxpd.differentiable.observe_run_reverse` instead: reverse mode only, binomial
-    checkpointing with that many stored states. The nominal ``theta`` is :func:`nominal_theta`.
+    jitted versions of ``f`` count them in their memory and compile fast. ``checkpoint``: nested
+    checkpointed scans (:class:`~jaxpd.solve.RecursiveCheckpointAdjoint`) rather than a plain
+    scan; with ``snapshots`` (an int) ``f`` runs through :func:`~jaxpd.grad.observe_run_reverse`
+    instead: reverse mode only, binomial checkpointing with that many stored states. The nominal
+    ``theta`` is :func:`nominal_theta`.
     """
     require(sim.n_steps % sim.dump_every == 0, "needs t_end to be a whole number of dump intervals")
     times = dump_times(sim)
     model, history0 = with_rule(sim, rule)
-    observable = tip_observable(sim.model.lattice, sim.cracks[0])
+    observable = tip_observable(sim.lattice, sim.cracks[0])
+    adjoint = RecursiveCheckpointAdjoint() if checkpoint else DirectAdjoint()
 
     def f(model, history0, theta):
-        m = with_parameters(model, s_c=theta[0], E=theta[1], load_scale=theta[2])
+        m = model.with_parameters(s_c=theta[0], E=theta[1], load_scale=theta[2])
         n_dumps = sim.n_steps // sim.dump_every
         if snapshots is None:
-            tips = observe_run(m, initial_state(m, history0), sim.dt, n_dumps, sim.dump_every, observable,
-                               checkpoint=checkpoint)
+            tips = observe_run(m, sim.scheme.init(m, history0), sim.dt, n_dumps, sim.dump_every, observable,
+                               scheme=sim.scheme, adjoint=adjoint)
         else:
-            tips = observe_run_reverse(m, history0, sim.dt, n_dumps, sim.dump_every, observable, snapshots=snapshots)
+            tips = observe_run_reverse(m, history0, sim.dt, n_dumps, sim.dump_every, observable, snapshots=snapshots,
+                                       scheme=sim.scheme)
         return window_slope(times, tips, t_start, t_end)
 
     return f, model, history0
@@ -152,8 +147,8 @@ def speed_function(sim: Simulation, rule: BreakingRule, t_start: float, t_end: f
 
 def nominal_theta(sim: Simulation) -> jnp.ndarray:
     """``(3,)`` (s_c, E in Pa, load scale 1) of ``sim``'s model, in its dtype."""
-    m = sim.model
-    return jnp.asarray([float(m.pd.s_c), float(m.material.E), 1.0], m.dtype)
+    p = sim.model.parameters()
+    return jnp.asarray([float(p["s_c"]), float(p["E"]), 1.0], sim.model.dtype)
 
 
 def _loss_fn(sim: Simulation, target, rule: BreakingRule):
@@ -166,14 +161,14 @@ def _loss_fn(sim: Simulation, target, rule: BreakingRule):
         advance = np.concatenate([[0.0], np.cumsum(np.asarray(target.speeds[1:]) * np.diff(times))])
         scale = max(float(np.abs(advance).max()), 1e-6)
 
-        def loss(s_c):
-            tips = _tips(sim, model, history0, s_c)
+        def loss(params):
+            tips = _tips(sim, model.with_parameters(**params), history0)
             return jnp.mean(((tips - tips[0]) - advance) ** 2) / scale**2
     else:
         require_positive("target speed", target.speed, "m/s")
 
-        def loss(s_c):
-            v = window_slope(times, _tips(sim, model, history0, s_c), target.t_start, target.t_end)
+        def loss(params):
+            v = window_slope(times, _tips(sim, model.with_parameters(**params), history0), target.t_start, target.t_end)
             return ((v - target.speed) / target.speed) ** 2
 
     return loss
@@ -197,16 +192,10 @@ def calibrate(sim: Simulation, target, *, parameter: str = "s_c", start: float, 
     require_positive("start", start)
     require(steps >= 1, f"steps must be >= 1, got {steps}")
     loss = _loss_fn(sim, target, rule)
-    horizon = float(sim.config["horizon_m"])
-    material = sim.model.material
-
-    def to_s_c(log_value):
-        value = jnp.exp(log_value)
-        return value if parameter == "s_c" else critical_stretch(material.replace(G_c=value), horizon)
 
     @jax.jit
     def value_and_slope(log_value):
-        return jax.jvp(lambda p: loss(to_s_c(p)), (log_value,), (jnp.ones_like(log_value),))
+        return jax.jvp(lambda p: loss({parameter: jnp.exp(p)}), (log_value,), (jnp.ones_like(log_value),))
 
     optimiser = optax.adam(learning_rate)
     theta = jnp.log(jnp.asarray(start, sim.model.dtype))
@@ -220,6 +209,7 @@ def calibrate(sim: Simulation, target, *, parameter: str = "s_c", start: float, 
         updates, opt_state = optimiser.update(slope, opt_state)
         theta = optax.apply_updates(theta, updates)
     best_value = min(history, key=lambda h: h[1])[0]
-    s_c = float(to_s_c(jnp.log(jnp.asarray(best_value, sim.model.dtype))))
-    verification = run(dataclasses.replace(sim, model=with_parameters(sim.model, s_c=s_c)), progress=False)
+    fitted = sim.model.with_parameters(**{parameter: jnp.asarray(best_value, sim.model.dtype)})
+    s_c = float(fitted.parameters()["s_c"])
+    verification = run(dataclasses.replace(sim, model=fitted), progress=False)
     return Calibration(parameter=parameter, value=best_value, s_c=s_c, history=history, verification=verification)

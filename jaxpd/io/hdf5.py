@@ -7,7 +7,7 @@ Layout::
                          per tracked crack the tips of every dump, speeds per Eq. 40, branch point)
     /lattice             attrs: nx, ny, dx, thickness, origin
     /nodes/x, /nodes/y   (n_nodes,) node coordinates (m), row-major (x fastest)
-    /nodes/region        (n_nodes,) int8 region id (see REGIONS)
+    /nodes/region        (n_nodes,) int8 region id (see :data:`jaxpd.model.REGIONS`)
     /dumps/time          (n_dumps,) float64 (s)
     /dumps/step          (n_dumps,) int64
     /dumps/n_broken      (n_dumps,) int64 broken bonds
@@ -17,7 +17,7 @@ Layout::
                          State leaf, ``jax.tree_util.keystr``), only when checkpointing is on
     /checkpoint/slot0, /checkpoint/slot1
                          one saved state each: datasets 000, 001, ... (the leaves of the
-                         :class:`~jaxpd.integrate.State` in ``jax.tree.leaves`` order, dtypes kept),
+                         :class:`~jaxpd.solve.State` in ``jax.tree.leaves`` order, dtypes kept),
                          n_dumps (() int64: dumps in the file when it was saved; the state is that of
                          the last of them), wall_s (() float64: run time so far), krylov ((3,) int64:
                          BiCGSTAB iterations summed, steps counted, largest)
@@ -32,39 +32,55 @@ after the latest checkpoint are dropped on restart (:meth:`DumpWriter.reopen`). 
 journal: a kill inside the flush of a dump (metadata of the grown datasets, milliseconds per
 dump) is the one window this layout cannot protect.
 
+Creating a file never truncates an existing one (:func:`jaxpd.io.output.create_hdf5`): an
+existing file is refused unless ``overwrite``, and even then one another process has open.
+
 Reading a file that is being written. HDF5 locks files it opens (a writer excludes readers and
 the reader's open fails with "unable to lock file"); the readers here open with
 ``locking=False`` (h5py >= 3.5), so ``jaxpd info`` works on a running file. Without SWMR the
-reader may catch the writer mid-flush: the open or a read may then fail (retry), and the dump
-arrays are cut to their common length. SWMR is not used: it forbids creating objects and
-attributes while writing (the checkpoint slots, the summary) and leaves the superblock marked
-open after a kill, which blocks reopening the file for a restart.
+reader may catch the writer mid-flush: a failed open or read is then tried again
+(:data:`READ_ATTEMPTS` times), and the dump arrays are cut to their common length. SWMR is not
+used: it forbids creating objects and attributes while writing (the checkpoint slots, the
+summary) and leaves the superblock marked open after a kill, which blocks reopening the file
+for a restart.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import time
 
 import h5py
 import numpy as np
 
 from jaxpd._version import __version__
+from jaxpd.checks import require, require_shape
 from jaxpd.geometry import Lattice, Segment
+from jaxpd.io.output import being_written, create_hdf5
 
 FORMAT = "jaxpd"
-#: Format attribute of a sweep file (:mod:`jaxpd.sweep_io`).
+#: Format attribute of a sweep file (:mod:`jaxpd.io.sweep_file`).
 SWEEP_FORMAT = "jaxpd-sweep"
-#: Region ids written per node.
-REGIONS = {"pd": 0, "xfe": 1, "coupling_pd": 2, "coupling_xfe": 3}
 #: Precision of the dumped damage fields (φ in [0, 1]).
 DAMAGE_DTYPE = np.float32
 _DUMPS = ("time", "step", "n_broken", "damage", "displacement")
+#: What a run group must hold (the optional displacement aside).
+_LAYOUT = ("lattice", "nodes/region", "dumps/time", "dumps/step", "dumps/n_broken", "dumps/damage")
+_LATTICE_ATTRS = ("nx", "ny", "dx", "thickness", "origin")
+#: Tries of a read that fails as one that catches a writer mid-flush does, and the pause between them (s).
+READ_ATTEMPTS, READ_PAUSE = 3, 0.1
 
 
 def create_run(g: h5py.Group, lattice: Lattice, *, case: str, config: dict, region=None,
                 displacement=False) -> None:
-    """Write the layout of one run (see the module docstring) into the group ``g``."""
+    """Write the layout of one run (see the module docstring) into the group ``g``.
+
+    ``region``: ``(ny, nx)`` region ids (default all PD).
+    """
+    if region is not None:
+        require_shape("region", region, lattice.shape)
     g.attrs.update(format=FORMAT, version=__version__, case=case, config=json.dumps(config))
     la = g.create_group("lattice")
     la.attrs.update(nx=lattice.nx, ny=lattice.ny, dx=lattice.dx, thickness=lattice.thickness,
@@ -84,8 +100,9 @@ def create_run(g: h5py.Group, lattice: Lattice, *, case: str, config: dict, regi
 
 
 def append_dump(g: h5py.Group, time: float, step: int, n_broken: int, damage: np.ndarray, displacement=None) -> None:
-    """Append one dump to the run in group ``g`` (not flushed)."""
+    """Append one dump to the run in group ``g`` (not flushed); ``damage``: ``(ny, nx)``."""
     d = g["dumps"]
+    require_shape("damage", damage, d["damage"].shape[1:])
     values = {"time": time, "step": step, "n_broken": n_broken, "damage": damage}
     if "displacement" in d:
         values["displacement"] = displacement
@@ -95,12 +112,23 @@ def append_dump(g: h5py.Group, time: float, step: int, n_broken: int, damage: np
         ds[-1] = value
 
 
-class DumpWriter:
-    """Append dumps to a new HDF5 file; every dump is flushed to disk before the next."""
+def require_idle(path) -> None:
+    """ValueError if an HDF5 writer has ``path`` open (its run is still going)."""
+    require(not being_written(path), f"file {path!s} is being written by another process (its run is still going): "
+            "wait for it to end, or stop it first")
 
-    def __init__(self, path, lattice: Lattice, *, case: str, config: dict, region=None, displacement=False):
+
+class DumpWriter:
+    """Append dumps to a new HDF5 file; every dump is flushed to disk before the next.
+
+    An existing ``path`` is refused unless ``overwrite``, and always while another process has
+    it open (:func:`jaxpd.io.output.create_hdf5`): ValueError.
+    """
+
+    def __init__(self, path, lattice: Lattice, *, case: str, config: dict, region=None, displacement=False,
+                 overwrite=False):
         self.path = str(path)
-        self.file = h5py.File(self.path, "w")
+        self.file = create_hdf5(path, overwrite=overwrite)
         create_run(self.file, lattice, case=case, config=config, region=region, displacement=displacement)
         self.file.flush()
 
@@ -115,6 +143,7 @@ class DumpWriter:
 
         Raises ValueError if it cannot be opened for writing (e.g. its run is still going: locked).
         """
+        require_idle(path)
         self = cls.__new__(cls)
         self.path = str(path)
         try:
@@ -191,28 +220,84 @@ class RunData:
         return tuple(Segment(tuple(a), tuple(b)) for a, b in notches)
 
 
-def open_readonly(path) -> h5py.File:
-    """``path`` opened read-only without file locking; ValueError unless it is an HDF5 file."""
+def _hdf5_signature(path) -> bool:
+    try:
+        return bool(h5py.is_hdf5(str(path)))
+    except OSError:
+        return False
+
+
+def _open_here(path) -> bool:
+    """Whether this process has the HDF5 file ``path`` open (e.g. its :class:`DumpWriter`)."""
+    st = os.stat(path)
+    for fid in h5py.h5f.get_obj_ids(types=h5py.h5f.OBJ_FILE):
+        other = os.fstat(fid.get_vfd_handle())
+        if (other.st_dev, other.st_ino) == (st.st_dev, st.st_ino):
+            return True
+    return False
+
+
+def _open_readonly(path) -> h5py.File:
+    """``path`` opened read-only without file locking, or with HDF5's default locking when this
+    process has it open already (HDF5 requires the same locking flag then)."""
     try:
         return h5py.File(str(path), "r", locking=False)
-    except (OSError, FileNotFoundError) as err:
-        raise ValueError(f"file {path!s} is not a readable HDF5 file ({err.__class__.__name__})") from None
+    except OSError:
+        if not _open_here(path):
+            raise
+        return h5py.File(str(path), "r")
 
 
-def _open(path) -> h5py.File:
-    """``path`` opened read-only without file locking; ValueError unless it is a jaxpd run file."""
-    f = open_readonly(path)
-    if f.attrs.get("format") != FORMAT or "dumps" not in f or "lattice" not in f:
+def read_file(path, read):
+    """``read(f)`` of the HDF5 file ``path`` opened read-only without locking.
+
+    An open or a read that fails as one that catches a writer mid-flush does (OSError, KeyError)
+    is tried again, :data:`READ_ATTEMPTS` times in all; then, or if ``path`` is not an HDF5 file,
+    ValueError naming the file. ``read`` raises ValueError itself for a file of the wrong kind.
+    """
+    for attempt in range(READ_ATTEMPTS):
+        if attempt:
+            time.sleep(READ_PAUSE)
+        try:
+            f = _open_readonly(path)
+        except OSError as err:
+            if not _hdf5_signature(path):
+                raise ValueError(f"file {path!s} is not a readable HDF5 file ({err.__class__.__name__})") from None
+            error = err
+        else:
+            with f:
+                try:
+                    return read(f)
+                except (OSError, KeyError) as err:
+                    error = err
+    raise ValueError(f"file {path!s} could not be read ({error.__class__.__name__}: {error}): it is damaged, or "
+                     "a writer was caught mid-flush each time (retry)")
+
+
+def require_run(g: h5py.Group, path) -> None:
+    """ValueError unless group ``g`` (a file's root or a sweep member) holds a complete jaxpd run layout."""
+    missing = [name for name in _LAYOUT if name not in g]
+    if not missing:
+        missing = [f"lattice attribute {a}" for a in _LATTICE_ATTRS if a not in g["lattice"].attrs]
+    require(not missing, f"file {path!s} is not a complete jaxpd run file: no {', '.join(missing)}")
+
+
+def require_run_file(f: h5py.File, path) -> None:
+    """ValueError unless ``f`` (open) is a jaxpd run file."""
+    if f.attrs.get("format") != FORMAT:
         hint = " (a sweep file: read it with jaxpd.read_sweep)" if f.attrs.get("format") == SWEEP_FORMAT else ""
-        f.close()
         raise ValueError(f"file {path!s} is not a jaxpd output file (no jaxpd format attribute){hint}")
-    return f
+    require_run(f, path)
 
 
 def read_config(path) -> tuple[str, dict]:
     """The case name and configuration (JSON-decoded) of a jaxpd file; ValueError as :func:`read`."""
-    with _open(path) as f:
+
+    def config(f):
+        require_run_file(f, path)
         return str(f.attrs.get("case", "")), json.loads(f.attrs.get("config", "{}"))
+
+    return read_file(path, config)
 
 
 @dataclasses.dataclass
@@ -234,10 +319,11 @@ class Checkpoint:
 
 def read_checkpoint(path) -> Checkpoint:
     """The latest complete checkpoint of a jaxpd file; ValueError if it has none."""
-    with _open(path) as f:
-        if "checkpoint/current" not in f:
-            raise ValueError(f"file {path!s} has no checkpoint (it was run with checkpointing off, "
-                             "--checkpoint-every 0, or stopped before its first dump)")
+
+    def checkpoint(f):
+        require_run_file(f, path)
+        require("checkpoint/current" in f, f"file {path!s} has no checkpoint (it was run with checkpointing off, "
+                "--checkpoint-every 0, or stopped before its first dump)")
         g = f["checkpoint"]
         paths = json.loads(g.attrs["paths"])
         slot = g[f"slot{int(g['current'][()])}"]
@@ -245,18 +331,25 @@ def read_checkpoint(path) -> Checkpoint:
                           n_dumps=int(slot["n_dumps"][()]), every=int(g.attrs["every"]),
                           wall_s=float(slot["wall_s"][()]), krylov=slot["krylov"][()])
 
+    return read_file(path, checkpoint)
+
 
 def read(path) -> RunData:
     """Read a jaxpd HDF5 file (also one still being written: see the module docstring).
 
-    Raises ValueError if it is unreadable or not written by jaxpd.
+    Raises ValueError if it is unreadable, incomplete or not written by jaxpd.
     """
-    with _open(path) as f:
+
+    def run(f):
+        require_run_file(f, path)
         return read_run(f, path)
+
+    return read_file(path, run)
 
 
 def read_run(g: h5py.Group, path) -> RunData:
     """The run stored in group ``g`` (a file's root, or a sweep member's group) of the file ``path``."""
+    require_run(g, path)
     la = g["lattice"].attrs
     lattice = Lattice(nx=int(la["nx"]), ny=int(la["ny"]), dx=float(la["dx"]), thickness=float(la["thickness"]),
                       origin=tuple(float(v) for v in la["origin"]))

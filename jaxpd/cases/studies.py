@@ -12,9 +12,11 @@ import dataclasses
 import inspect
 from typing import Sequence
 
-from jaxpd.cases import CASES, HORIZONS, get_case
+from jaxpd.cases.plates import CASES, HORIZONS, get_case
 from jaxpd.checks import require, require_choice
-from jaxpd.simulation import Simulation
+from jaxpd.materials import Material
+from jaxpd.run import Simulation
+from jaxpd.sweeps import sweep
 
 
 @dataclasses.dataclass
@@ -38,14 +40,17 @@ class Study:
 
     def run(self, out=None, **sweep_options):
         """Run the study with :func:`jaxpd.sweeps.sweep`; ``out``: one HDF5 file for all members."""
-        from jaxpd.sweeps import sweep
-
         return sweep(self.simulations, out, labels=self.labels, study=self.describe(), **sweep_options)
 
 
 def _text(value) -> str:
-    """A parameter value for a label: numbers in ``g`` format, materials by name."""
-    return f"{value:g}" if isinstance(value, (int, float)) else str(getattr(value, "name", value))
+    """A parameter value for a label: numbers in ``g`` format, preset materials by name, a
+    :class:`~jaxpd.materials.Material` by its E and G_c."""
+    if isinstance(value, (int, float)):
+        return f"{value:g}"
+    if isinstance(value, Material):
+        return f"E={float(value.E):g},G_c={float(value.G_c):g}"
+    return str(value)
 
 
 def _values(values: Sequence, parameter: str) -> list:

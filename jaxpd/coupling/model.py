@@ -28,60 +28,58 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxpd.bonds import build_family
-from jaxpd.breaking import BreakingRule, HardBreaking
-from jaxpd.checks import require, require_positive
+from jaxpd.checks import require, require_model_inputs, require_positive
 from jaxpd.geometry import Lattice, Segment
-from jaxpd.io import REGIONS
 from jaxpd.materials import Material, critical_stretch, micromodulus
-from jaxpd.pd import PDForce
+from jaxpd.model import REGIONS
+from jaxpd.pd.bonds import build_family
+from jaxpd.pd.breaking import BreakingRule, HardBreaking
+from jaxpd.pd.force import PDForce
 from jaxpd.xfem.cut import classify
 from jaxpd.xfem.element import q4_stiffness
-from jaxpd.xfem.enrichment import build_enrichment
+from jaxpd.xfem.enrichment import Enrichment, build_enrichment
 from jaxpd.xfem.enrichment import internal_force as xfe_force
 from jaxpd.xfem.mass import lumped_mass
-from jaxpd.xfem.model import LumpedModel
+from jaxpd.xfem.model import AbstractLumpedModel, cut_elements
 from jaxpd.xfem.stability import critical_time_step
 
 
-class CoupledModel(LumpedModel):
-    """XFEM far field + PD near field.
+class CoupledModel(AbstractLumpedModel):
+    """XFEM far field + PD near field (final).
 
     Dofs: ``(left (2, ny, pd_start), right (2, ny, nx − pd_start), a (capacity, 2))`` (m): the grid
     displacement split at column ``pd_start``, and the enriched dofs.
 
     **Fields**
 
-    - ``lattice`` (static), ``material``.
+    - ``material``.
     - ``n_xfe``: static, number of XFE node columns; ``pd_start``: static, first column of the PD
       window; ``pd``: the :class:`~jaxpd.pd.PDForce` of the window (``rows`` = PD nodes).
     - ``element_stiffness`` ``(8, 8)`` (N/m), ``enrichment`` (XFE window ``[0, n_xfe]``),
       ``xfe_rows`` ``(ny, n_xfe + 1)`` 1 on XFE nodes (standard rows kept), 0 on the PD column.
     - ``mass`` (kg), ``load`` (N), ``free``, ``velocity`` (m/s): triples like the dofs.
-    - ``critical_dt``: static, stable step (s): min of the PD Silling–Askari step and 0.95 × the
+    - ``critical_dt``: stable step (s): min of the PD Silling–Askari step and 0.95 × the
       power-iteration estimate of 2/sqrt(λ_max(M⁻¹K)) of the coupled operator.
     """
 
+    material: Material
     n_xfe: int = eqx.field(static=True)
     pd_start: int = eqx.field(static=True)
     pd: PDForce
     xfe_rows: jnp.ndarray
+    element_stiffness: jnp.ndarray
+    enrichment: Enrichment
+    mass: tuple
+    load: tuple
+    free: tuple
+    velocity: tuple
+    critical_dt: jnp.ndarray
 
     @property
-    def n_bonds(self) -> int:
-        return int(np.asarray(self.pd.bonds.family).sum())
-
-    @property
-    def n_pd_nodes(self) -> int:
-        return (self.lattice.nx - self.n_xfe) * self.lattice.ny
-
-    @property
-    def n_xfe_nodes(self) -> int:
-        return self.n_xfe * self.lattice.ny
-
-    @property
-    def n_cut_elements(self) -> int:
-        return int(np.sum(np.asarray(self.enrichment.heaviside.nodes)[:, 0] < self.lattice.n_nodes))
+    def shape(self) -> tuple[int, int]:
+        """Lattice shape ``(ny, nx)``."""
+        left, right = self.mass[0], self.mass[1]
+        return left.shape[1], left.shape[2] + right.shape[2]
 
     def _combine(self, k_pd, dofs):
         """K d on the three dof blocks from the PD window's K u (``k_pd``) and the XFE elements."""
@@ -109,15 +107,6 @@ class CoupledModel(LumpedModel):
     def n_broken(self, history) -> jnp.ndarray:
         return self.pd.n_broken(history)
 
-    def region(self) -> np.ndarray:
-        """Region id per node ``(ny, nx)`` (:data:`jaxpd.io.REGIONS`)."""
-        m = self.n_xfe - self.pd_start
-        region = np.full(self.lattice.shape, REGIONS["pd"], np.int8)
-        region[:, : self.n_xfe - 1] = REGIONS["xfe"]
-        region[:, self.n_xfe - 1] = REGIONS["coupling_xfe"]
-        region[:, self.n_xfe : self.n_xfe + m] = REGIONS["coupling_pd"]
-        return region
-
     def grid_displacement(self, dofs) -> jnp.ndarray:
         """Nodal displacement ``(2, ny, nx)`` (m)."""
         return jnp.concatenate([dofs[0], dofs[1]], axis=-1)
@@ -126,6 +115,34 @@ class CoupledModel(LumpedModel):
         """A ``(2, ny, nx)`` grid field as the ``(left, right)`` dof blocks."""
         return grid[:, :, : self.pd_start], grid[:, :, self.pd_start :]
 
+    def with_parameters(self, *, E=None, s_c=None, G_c=None, load_scale=None) -> "CoupledModel":
+        pd, material = self.pd.with_parameters(self.material, E=E, s_c=s_c, G_c=G_c)
+        model = self if E is None else self._scale_elements(E)
+        model = eqx.tree_at(lambda m: (m.pd, m.material), model, (pd, material))
+        if load_scale is not None:
+            model = eqx.tree_at(lambda m: m.load, model, jax.tree.map(lambda f: f * load_scale, model.load))
+        return model
+
+    def parameters(self) -> dict:
+        return dict(E=self.material.E, s_c=self.pd.s_c, G_c=self.material.G_c)
+
+    def with_breaking_rule(self, rule, history):
+        pd, history = self.pd.with_rule(rule, history)
+        return eqx.tree_at(lambda m: m.pd, self, pd), history
+
+    def region(self) -> np.ndarray:
+        """Region id per node ``(ny, nx)`` (:data:`jaxpd.model.REGIONS`)."""
+        m = self.n_xfe - self.pd_start
+        region = np.full(self.shape, REGIONS["pd"], np.int8)
+        region[:, : self.n_xfe - 1] = REGIONS["xfe"]
+        region[:, self.n_xfe - 1] = REGIONS["coupling_xfe"]
+        region[:, self.n_xfe : self.n_xfe + m] = REGIONS["coupling_pd"]
+        return region
+
+    def counts(self) -> dict:
+        ny, nx = self.shape
+        return dict(n_bonds=int(np.asarray(self.pd.bonds.family).sum()), n_pd_nodes=(nx - self.n_xfe) * ny,
+                    n_xfe_nodes=self.n_xfe * ny, n_cut_elements=cut_elements(self.enrichment))
 
 
 def _window(lattice: Lattice, start: int, stop: int) -> Lattice:
@@ -158,6 +175,7 @@ def build_coupled_model(
     dtype = jnp.dtype(dtype)
     if s_c is not None:
         require_positive("s_c", s_c)
+    require_model_inputs(lattice.shape, no_fail=no_fail, load=load, velocity_bc=velocity_bc)
     require(jnp.zeros((), dtype).dtype == dtype,
             "dtype float64 needs 64-bit JAX: call jax.config.update('jax_enable_x64', True) first")
     x, _ = lattice.coordinates()
@@ -178,8 +196,10 @@ def build_coupled_model(
         pd_lattice, horizon, c0, partial_volume=partial_volume, cracks=pd_cracks,
         no_fail=None if no_fail is None else np.asarray(no_fail)[:, pd_start:], pd_nodes=pd_nodes, dtype=dtype,
     )
-    pd = PDForce(bonds=family, s_c=jnp.asarray(critical_stretch(material, horizon) if s_c is None else s_c, dtype),
-                 rows=jnp.asarray(pd_nodes, dtype), rule=rule)
+    pd = PDForce(bonds=family, s_c=jnp.asarray(critical_stretch(material, horizon), dtype),
+                 horizon=jnp.asarray(horizon, dtype), rows=jnp.asarray(pd_nodes, dtype), rule=rule)
+    if s_c is not None:
+        pd, material = pd.with_parameters(material, s_c=s_c)
     # XFE: elements of columns [0, n_xfe), corners [0, n_xfe]; the last node column is PD
     xfe_lattice = _window(lattice, 0, n_xfe + 1)
     layout = classify(xfe_lattice, np.ones((ny - 1, n_xfe), bool), list(cracks))
@@ -200,13 +220,13 @@ def build_coupled_model(
         return grid[:, :, :pd_start], grid[:, :, pd_start:], enriched
 
     model = CoupledModel(
-        lattice=lattice, material=material, n_xfe=n_xfe, pd_start=pd_start, pd=pd, element_stiffness=k_e,
+        material=material, n_xfe=n_xfe, pd_start=pd_start, pd=pd, element_stiffness=k_e,
         enrichment=enrichment, xfe_rows=jnp.asarray(xfe_rows, dtype),
         mass=blocks(grid_mass, jnp.broadcast_to(m_a[:, None], zeros_a.shape).astype(dtype)),
         load=blocks(np.zeros(shape) if load is None else load, zeros_a),
         free=blocks(~np.asarray(mask, bool), jnp.ones_like(zeros_a)),
         velocity=blocks(np.where(mask, vel, 0.0), zeros_a),
-        critical_dt=0.0,
+        critical_dt=np.asarray(0.0),
     )
     history = rule.initial(intact, dtype)
     pd_dt = family.stable_dt(float(material.rho) * lattice.volume)
@@ -214,4 +234,4 @@ def build_coupled_model(
     x0 = blocks(np.asarray(jax.random.normal(key_u, shape, dtype)), jax.random.normal(key_a, zeros_a.shape, dtype))
     power_dt = float(jax.jit(lambda x, mdl: critical_time_step(lambda d: mdl.stiffness(d, history), mdl.mass, x,
                                                                 power_iterations))(x0, model))
-    return dataclasses.replace(model, critical_dt=min(pd_dt, 0.95 * power_dt)), history
+    return dataclasses.replace(model, critical_dt=np.asarray(min(pd_dt, 0.95 * power_dt))), history

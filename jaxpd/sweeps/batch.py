@@ -7,7 +7,6 @@ and the group axis of every leaf is sharded over the devices of a 1-D mesh.
 
 from __future__ import annotations
 
-import dataclasses
 from functools import partial
 
 import jax
@@ -15,21 +14,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from jaxpd.geometry import Lattice
-from jaxpd.integrate import State, central_difference_step
+from jaxpd.solve import State, simulate
 
 BATCH_AXIS = "batch"
-
-
-def uniform_metadata(model):
-    """``model`` with the static metadata that the dynamics never read made uniform, so that members
-    of different lattice spacing or material stack: the lattice keeps only its shape, the material
-    its arrays, and a stable step is zeroed (the host keeps each member's own model for these)."""
-    lattice = Lattice(nx=model.lattice.nx, ny=model.lattice.ny, dx=1.0, thickness=1.0)
-    changes = dict(lattice=lattice, material=dataclasses.replace(model.material, name="custom"))
-    if hasattr(model, "critical_dt"):
-        changes["critical_dt"] = 0.0
-    return dataclasses.replace(model, **changes)
 
 
 def structure(tree) -> tuple:
@@ -67,35 +54,19 @@ def shard(tree, mesh_: Mesh):
     return jax.device_put(tree, sharding)
 
 
-def _steps(model, state: State, dt, quota, n_steps: int, masked: bool) -> State:
-    """``n_steps`` steps; with ``masked``, only the first ``quota`` advance the state.
-
-    A masked-off step is a step of size zero: it leaves u, v, a, t and the bond history exactly
-    as they are (breaking at an unchanged displacement changes nothing) and does not count, so
-    the active steps compute the same numbers as an unmasked run.
-    """
-
-    def body(s, k):
-        if not masked:
-            return central_difference_step(model, s, dt), None
-        go = k < quota
-        new = central_difference_step(model, s, jnp.where(go, dt, jnp.zeros_like(dt)))
-        return dataclasses.replace(new, step=s.step + go.astype(s.step.dtype)), None
-
-    return jax.lax.scan(body, state, jnp.arange(n_steps))[0]
-
-
 @partial(jax.jit, static_argnames=("n_steps", "masked"), donate_argnames="states")
-def advance_batch(models, states: State, dts, quotas, *, n_steps: int, masked: bool) -> State:
-    """Advance every member by its own ``quotas`` of central-difference steps of its ``dts`` (s).
+def advance_batch(models, states: State, scheme, dts, quotas, *, n_steps: int, masked: bool) -> State:
+    """Advance every member by its own ``quotas`` of ``scheme`` steps of its ``dts`` (s), each member
+    one :func:`~jaxpd.solve.simulate`.
 
-    All arguments are stacked ``(n_groups, group_size, ...)``. With ``masked`` False every quota
-    must equal ``n_steps`` (no per-step select); otherwise member k takes ``quotas[k] <= n_steps``.
+    All arguments but ``scheme`` are stacked ``(n_groups, group_size, ...)``. With ``masked``
+    False every quota must equal ``n_steps`` (no per-step select); otherwise member k takes
+    ``quotas[k] <= n_steps`` and its remaining steps leave its state exactly as it is.
     """
 
     def one(args):
         model, state, dt, quota = args
-        return _steps(model, state, dt, quota, n_steps, masked)
+        return simulate(model, state, scheme, dt, n_steps=n_steps, quota=quota if masked else None).state
 
     return jax.lax.map(jax.vmap(one), (models, states, dts, quotas))
 

@@ -14,9 +14,8 @@ import dataclasses
 import numpy as np
 
 from jaxpd.checks import require
-from jaxpd.geometry import Lattice
-from jaxpd.integrate import State
-from jaxpd.model import Model
+from jaxpd.pd.model import PDModel
+from jaxpd.solve import State
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,12 +38,12 @@ class Capacity:
 
 def paddable(model) -> bool:
     """Whether ``model`` can be padded to a larger capacity (a non-periodic pure-PD model)."""
-    return isinstance(model, Model) and not model.pd.bonds.periodic_y
+    return isinstance(model, PDModel) and not model.pd.bonds.periodic_y
 
 
 def capacity_of(model) -> Capacity:
     """The capacity of a pure-PD ``model`` alone."""
-    return Capacity(shape=model.lattice.shape, offsets=model.pd.bonds.offsets)
+    return Capacity(shape=model.mass.shape[1:], offsets=model.pd.bonds.offsets)
 
 
 def union(capacities) -> Capacity:
@@ -81,17 +80,17 @@ def broken_fill(rule, dtype):
     return np.asarray(rule.initial(np.zeros((), bool), dtype))
 
 
-def pad_model(model: Model, capacity: Capacity) -> Model:
-    """``model`` padded to ``capacity`` (see the module docstring); its lattice keeps the capacity shape.
+def pad_model(model: PDModel, capacity: Capacity, dx: float) -> PDModel:
+    """``model`` (lattice spacing ``dx``, m) padded to ``capacity`` (see the module docstring): its
+    grid takes the capacity shape.
 
     Raises ValueError if the model is not :func:`paddable` or does not fit the capacity.
     """
     require(paddable(model), "only non-periodic pure-PD models can be padded to a capacity")
     b = model.pd.bonds
-    ny, nx = model.lattice.shape
+    ny, nx = model.mass.shape[1:]
     require(ny <= capacity.shape[0] and nx <= capacity.shape[1] and set(b.offsets) <= set(capacity.offsets),
             f"model of shape {(ny, nx)} with {b.n_offsets} offsets does not fit capacity {capacity.shape}")
-    dx = model.lattice.dx
     off = np.asarray(capacity.offsets, float)
     norm = np.hypot(off[:, 0], off[:, 1])
     own = np.asarray([capacity.offsets.index(o) for o in b.offsets])
@@ -105,14 +104,12 @@ def pad_model(model: Model, capacity: Capacity) -> Model:
         breakable=_embed(b.breakable, capacity, b.halo, b.offsets, False),
     )
     pd = dataclasses.replace(model.pd, bonds=bonds, rows=_grid(model.pd.rows, capacity))
-    lattice = Lattice(nx=capacity.shape[1], ny=capacity.shape[0], dx=dx, thickness=model.lattice.thickness,
-                      origin=model.lattice.origin)
     mass = _grid(model.mass, capacity, fill=1.0)  # any positive mass: these dofs never move
-    return dataclasses.replace(model, lattice=lattice, pd=pd, mass=mass, load=_grid(model.load, capacity),
+    return dataclasses.replace(model, pd=pd, mass=mass, load=_grid(model.load, capacity),
                                free=_grid(model.free, capacity), velocity=_grid(model.velocity, capacity))
 
 
-def pad_state(state: State, model: Model, capacity: Capacity) -> State:
+def pad_state(state: State, model: PDModel, capacity: Capacity) -> State:
     """A state of the unpadded ``model`` in the layout of ``pad_model(model, capacity)``."""
     b = model.pd.bonds
     fill = broken_fill(model.pd.rule, state.bonds.dtype)
@@ -127,13 +124,13 @@ def crop(field, shape: tuple[int, int]):
     return field[..., : shape[0], : shape[1]]
 
 
-def unpad_state(state: State, model: Model, capacity: Capacity) -> State:
+def unpad_state(state: State, model: PDModel, capacity: Capacity) -> State:
     """Undo :func:`pad_state`: the state in the layout of the unpadded ``model``."""
     b = model.pd.bonds
     shift = capacity.halo - b.halo
     rows = np.asarray([capacity.offsets.index(o) for o in b.offsets])
     ny, nx = b.family.shape[1:]
     bonds = np.asarray(state.bonds)[rows, shift : shift + ny, shift : shift + nx]
-    shape = model.lattice.shape
+    shape = model.mass.shape[1:]
     return dataclasses.replace(state, u=crop(state.u, shape), v=crop(state.v, shape), a=crop(state.a, shape),
                                bonds=bonds)

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 
-from jaxpd.bonds import BondFamily
-from jaxpd.breaking import BreakingRule, HardBreaking
+from jaxpd.materials import Material
+from jaxpd.model import fracture_parameters
+from jaxpd.pd.bonds import BondFamily
+from jaxpd.pd.breaking import BreakingRule, HardBreaking
 
 
 class PDForce(eqx.Module):
@@ -18,15 +21,17 @@ class PDForce(eqx.Module):
 
     **Fields**
 
-    - ``bonds``: the :class:`~jaxpd.bonds.BondFamily`.
+    - ``bonds``: the :class:`~jaxpd.pd.BondFamily`.
     - ``s_c``: critical stretch (scalar array).
+    - ``horizon``: δ (m, scalar array), which ties s_c to G_c (:func:`~jaxpd.materials.critical_stretch`).
     - ``rows``: ``(ny, nx)`` 0/1 array, nodes that receive bond forces (PD rows; all 1 in a
       pure-PD model, 0 for XFE nodes in a coupled one: only the PD node's row gets the force).
-    - ``rule``: the :class:`~jaxpd.breaking.BreakingRule`.
+    - ``rule``: the :class:`~jaxpd.pd.BreakingRule`.
     """
 
     bonds: BondFamily
     s_c: jnp.ndarray
+    horizon: jnp.ndarray
     rows: jnp.ndarray
     rule: BreakingRule = HardBreaking()
 
@@ -37,6 +42,24 @@ class PDForce(eqx.Module):
         surviving ones. Returns ``(force, new_history)``.
         """
         return self._forces(u, history, update=True)
+
+    def with_parameters(self, material: Material, *, E=None, s_c=None, G_c=None) -> tuple["PDForce", Material]:
+        """``(force, material)`` at Young's modulus ``E`` (Pa; the bond stiffness c0 ∝ E scales),
+        critical stretch ``s_c`` or fracture energy ``G_c`` (J/m²), with the material's E and G_c
+        kept consistent (:func:`~jaxpd.model.fracture_parameters`)."""
+        new_material, new_s_c = fracture_parameters(material, self.s_c, self.horizon, E=E, s_c=s_c, G_c=G_c)
+        force = self
+        if E is not None:
+            ratio = jnp.asarray(E, self.bonds.stiffness.dtype) / jnp.asarray(material.E, self.bonds.stiffness.dtype)
+            force = eqx.tree_at(lambda f: f.bonds.stiffness, force, self.bonds.stiffness * ratio)
+        if new_s_c is not self.s_c:
+            force = eqx.tree_at(lambda f: f.s_c, force, jnp.asarray(new_s_c, self.s_c.dtype))
+        return force, new_material
+
+    def with_rule(self, rule: BreakingRule, history) -> tuple["PDForce", jnp.ndarray]:
+        """``(force, history)`` with breaking ``rule``; the bonds intact in ``history`` start intact."""
+        intact = np.asarray(self.weights(history)) > 0.5
+        return eqx.tree_at(lambda f: f.rule, self, rule), rule.initial(intact, self.bonds.stiffness.dtype)
 
     def frozen(self, u: jnp.ndarray, history: jnp.ndarray) -> jnp.ndarray:
         """Bond forces ``(2, ny, nx)`` (N) with the bond weights of ``history`` held fixed: −K u,
@@ -69,17 +92,24 @@ class PDForce(eqx.Module):
         return total
 
     def weights(self, history: jnp.ndarray) -> jnp.ndarray:
-        """Bond weights μ ``(n_off, ny+2P, nx+2P)``, zero outside the family."""
-        dtype = self.bonds.stiffness.dtype
-        return jnp.stack([self.rule.weight(h, self.s_c, dtype) for h in history]) * self.bonds.family
+        """Bond weights μ ``(n_off, ny+2P, nx+2P)``, zero outside the family (one elementwise pass
+        over the whole history, so reverse mode builds no per-offset cotangents)."""
+        return self.rule.weight(history, self.s_c, self.bonds.stiffness.dtype) * self.bonds.family
 
     def n_broken(self, history: jnp.ndarray) -> jnp.ndarray:
         """Number of broken family bonds (pre-crack included), Σ (1 − μ)."""
         return jnp.sum(self.bonds.family) - jnp.sum(self.weights(history))
 
     def damage(self, history: jnp.ndarray) -> jnp.ndarray:
-        """Damage φ = 1 − (intact bonds)/(family bonds) per node ``(ny, nx)`` (paper Eq. 8)."""
+        """Damage φ = 1 − (intact bonds)/(family bonds) per node ``(ny, nx)`` (paper Eq. 8).
+
+        The per-offset weights are taken with ``jnp.split`` rather than indexing, whose transpose
+        would build one full ``(n_off, ny+2P, nx+2P)`` cotangent per offset: this keeps the
+        reverse-mode memory of the observable at a few bond arrays.
+        """
         b = self.bonds
-        weights = self.weights(history)
+        intact = 0.0
+        for w, (di, dj) in zip(jnp.split(self.weights(history), b.n_offsets), b.offsets):
+            intact = intact + b.interior(w[0]) + b.reaction(w[0], di, dj)
         n_family = b.n_family()
-        return jnp.where(n_family > 0, 1.0 - b.count(weights) / jnp.maximum(n_family, 1), 0.0)
+        return jnp.where(n_family > 0, 1.0 - intact / jnp.maximum(n_family, 1), 0.0)

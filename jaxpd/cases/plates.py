@@ -1,0 +1,209 @@
+"""The paper's examples as built-in cases, shared by the CLI, tests, scripts and notebooks.
+
+Each case function records its own call (``Simulation.recipe``: the case name and the exact
+keyword options), so that a run file can be rebuilt and resumed from it (:mod:`jaxpd.cases.recipes`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxpd.checks import require, require_choice, require_finite, require_memory, require_positive
+from jaxpd.coupling import build_coupled_model
+from jaxpd.geometry import Lattice, Segment
+from jaxpd.materials import PRESETS, Material
+from jaxpd.pd import build_model, traction_load
+from jaxpd.run import Simulation, make_simulation
+from jaxpd.run.simulation import check_times
+
+#: Paper cases of the branching plate: case -> horizon δ (m); Δx = δ / 4.
+HORIZONS = {1: 4e-3, 2: 2e-3, 3: 1e-3}
+MODELS = ("pd", "coupled")
+#: XFE/PD interface of the glass plates (m): XFE nodes at x < 46 mm (REFERENCE.md §0, Table 3).
+PLATE_INTERFACE_X = 46e-3
+#: XFE/PD interface of the Kalthoff–Winkler specimen (m): XFE nodes at x < 43 mm.
+KW_INTERFACE_X = 43e-3
+#: Memory estimate of a build (bytes): per bond slot (bond masks and history, on the host and the
+#: device) and per node (dof fields, dumps kept for the summary, temporaries). A lower bound: it
+#: refuses only builds that cannot fit.
+BYTES_PER_BOND_SLOT, BYTES_PER_NODE = 4, 200
+
+
+def _require_memory(lattice: Lattice, horizon: float) -> None:
+    """Refuse a lattice whose bonds cannot fit in the available memory (before building anything).
+
+    Bond slots: the ≈ π m²/2 offsets of half a family (m = δ/Δx) on the lattice padded by m nodes.
+    """
+    m = math.ceil(horizon / lattice.dx)
+    slots = 0.5 * math.pi * (horizon / lattice.dx) ** 2 * (lattice.nx + 2 * m) * (lattice.ny + 2 * m)
+    require_memory(slots * BYTES_PER_BOND_SLOT + lattice.n_nodes * BYTES_PER_NODE,
+                   f"dx = {lattice.dx:g} m and horizon = {horizon:g} m ({lattice.n_nodes:,} nodes, about "
+                   f"{2 * slots:,.0f} bond slots)", "use a larger dx or a smaller horizon")
+
+
+def _lattice(length: float, height: float, dx, horizon, thickness) -> Lattice:
+    """The lattice of a ``length`` × ``height`` plate (m) at spacing ``dx`` for ``horizon`` δ (m),
+    refused when it cannot fit in memory."""
+    require_positive("horizon", horizon, "m")
+    require_positive("dx", dx, "m")
+    require(horizon >= dx, f"horizon must be >= dx = {dx} m, got {horizon}")
+    lattice = Lattice.rectangle(length, height, float(dx), float(thickness))
+    _require_memory(lattice, float(horizon))
+    return lattice
+
+
+def _require_tips_in_pd(lattice: Lattice, interface_x: float, cracks) -> None:
+    """The pre-crack tips must lie past the XFE elements of a coupled model (it has no crack-tip
+    enrichment): ValueError naming dx otherwise."""
+    x, _ = lattice.coordinates()
+    n_xfe = int(np.sum(x[0] < interface_x))
+    xfe_end = float(x[0][min(n_xfe, lattice.nx - 1)])
+    for crack in cracks:
+        require(crack.end[0] >= xfe_end - 1e-9 * lattice.dx,
+                f"with dx = {lattice.dx:g} m the XFE elements of the coupled model reach x = {xfe_end * 1e3:g} mm, "
+                f"past the pre-crack tip at x = {crack.end[0] * 1e3:g} mm: use a smaller dx, or model='pd' "
+                "(--model pd)")
+
+
+def _build(model, lattice, material, horizon, interface_x, dtype, **kwargs):
+    """A pure-PD or a coupled model of ``lattice`` (see :func:`build_model`, :func:`build_coupled_model`)."""
+    require_choice("model", model, MODELS)
+    if model == "pd":
+        return build_model(lattice, material, horizon, dtype=jnp.dtype(dtype), **kwargs)
+    _require_tips_in_pd(lattice, interface_x, kwargs.get("cracks", ()))
+    return build_coupled_model(lattice, material, horizon, interface_x, dtype=jnp.dtype(dtype), **kwargs)
+
+
+def _material(default: str, material, G_c) -> tuple[Material, str]:
+    """A case's material and its name: ``material`` (a name of :data:`~jaxpd.materials.PRESETS`,
+    a :class:`~jaxpd.materials.Material` or a dict of its fields; None: the preset ``default``),
+    with ``G_c`` (J/m²) if given."""
+    if material is None:
+        material = default
+    if isinstance(material, str):
+        require_choice("material", material, tuple(PRESETS))
+        name, material = material, PRESETS[material]()
+    else:
+        name = "custom"
+        material = material if isinstance(material, Material) else Material(**material)
+    return (material if G_c is None else material.replace(G_c=float(G_c))), name
+
+
+def _recipe(case: str, options: dict) -> dict:
+    """The JSON-ready call of case function ``case`` with keyword ``options`` (a Material as a dict)."""
+    options = dict(options)
+    m = options.get("material")
+    if isinstance(m, Material):
+        options["material"] = {k: float(getattr(m, k)) for k in ("E", "nu", "rho", "G_c", "thickness")}
+    return dict(case=case, options=options)
+
+
+def _plate(default_material, name, options, *, case, dx, horizon, load, t_end, dt, dump_interval, dtype, model,
+           partial_volume, allow_unstable, scheme, G_c, s_c, material, notch_length=50e-3):
+    """The Ha–Bobaru plate: 100 × 40 × 1 mm, notch (0, 20)–(50, 20) mm, traction on top and bottom.
+
+    ``options``: the public case function's own keyword arguments (its recipe)."""
+    require_choice("case", case, tuple(HORIZONS))
+    check_times(dt, t_end, dump_interval)
+    require_finite("load", load, "Pa")
+    material, material_name = _material(default_material, material, G_c)
+    horizon = HORIZONS[case] if horizon is None else horizon
+    require_positive("horizon", horizon, "m")
+    dx = horizon / 4 if dx is None else dx
+    lattice = _lattice(100e-3, 40e-3, dx, horizon, material.thickness)
+    dx, horizon = lattice.dx, float(horizon)
+    notch = Segment((0.0, 20e-3), (notch_length, 20e-3))
+    load_field = traction_load(lattice, "top", load) + traction_load(lattice, "bottom", load)
+    built, history = _build(
+        model, lattice, material, horizon, PLATE_INTERFACE_X, dtype, cracks=(notch,),
+        no_fail=lattice.near_edges(horizon, ("bottom", "top")), load=load_field, partial_volume=partial_volume, s_c=s_c,
+    )
+    config = dict(case=name, paper_case=case, model=model, material=material_name, dx_m=dx, horizon_m=horizon,
+                  load_pa=load, partial_volume=partial_volume, G_c_j_m2=float(material.G_c), s_c=s_c,
+                  notch=[list(notch.start), list(notch.end)],
+                  plate_m=[lattice.length, lattice.height], thickness_m=lattice.thickness)
+    return make_simulation(name, built, history, lattice=lattice, dt=dt, t_end=t_end, dump_interval=dump_interval,
+                           cracks=(notch,), config=config, allow_unstable=allow_unstable, scheme=scheme,
+                           recipe=_recipe(name, options))
+
+
+def branching(case: int = 1, *, dx=None, horizon=None, load=12e6, t_end=46e-6, dt=25e-9, dump_interval=2e-6,
+              dtype="float32", model="pd", partial_volume="full", allow_unstable=False,
+              scheme="explicit", G_c=None, s_c=None, material=None) -> Simulation:
+    """Duran 50 branching plate (paper §6.1.1): 12 MPa step traction, 46 µs, Δt = 25 ns.
+
+    ``case`` 1/2/3 gives δ = 4/2/1 mm with Δx = δ/4; ``dx`` and ``horizon`` (m) override them.
+    ``load`` (Pa), ``t_end``, ``dt``, ``dump_interval`` (s); ``material``: a preset name
+    (``"duran50"``, ``"soda_lime"``, ``"maraging_steel"``) or a Material instead of Duran 50;
+    ``G_c`` (J/m²) overrides the material's, ``s_c`` the critical stretch derived from it.
+    """
+    return _plate("duran50", "branching", dict(locals()), case=case, dx=dx, horizon=horizon, load=load, t_end=t_end, dt=dt,
+                  dump_interval=dump_interval, dtype=dtype, model=model, partial_volume=partial_volume,
+                  allow_unstable=allow_unstable, scheme=scheme, G_c=G_c, s_c=s_c, material=material)
+
+
+def crack_speed(case: int = 1, *, dx=None, horizon=None, load=14e6, t_end=40e-6, dt=25e-9, dump_interval=2e-6,
+                dtype="float32", model="pd", partial_volume="full", allow_unstable=False,
+                scheme="explicit", G_c=None, s_c=None, material=None) -> Simulation:
+    """Soda-lime crack-speed plate (paper §6.1.2): 14 MPa step traction, 40 µs, dumps every 2 µs.
+
+    Options as :func:`branching`.
+    """
+    return _plate("soda_lime", "crack_speed", dict(locals()), case=case, dx=dx, horizon=horizon, load=load, t_end=t_end, dt=dt,
+                  dump_interval=dump_interval, dtype=dtype, model=model, partial_volume=partial_volume,
+                  allow_unstable=allow_unstable, scheme=scheme, G_c=G_c, s_c=s_c, material=material)
+
+
+def _require_impact_speed(load, material: Material) -> None:
+    """The impact velocity ``load`` (m/s) must be finite and below the bar wave speed sqrt(E/ρ):
+    a dof that moves faster is the runs' instability test, failed from the first step."""
+    require_finite("load", load, "m/s")
+    bar = float(np.sqrt(material.E / material.rho))
+    require(abs(float(load)) < bar, f"load (the impact velocity) must be below the bar wave speed sqrt(E/rho) = "
+            f"{bar:.0f} m/s in magnitude, got {load} m/s (a traction in Pa?)")
+
+
+def kalthoff_winkler(case: int = 1, *, dx=0.5e-3, horizon=2e-3, load=16.5, t_end=80e-6, dt=50e-9,
+                     dump_interval=2.5e-6, dtype="float32", model="coupled", partial_volume="full",
+                     allow_unstable=False, scheme="explicit", G_c=None, s_c=None, material=None) -> Simulation:
+    """Kalthoff–Winkler impact test (paper §6.2; REFERENCE.md §3): the full 100 × 200 mm specimen.
+
+    Maraging steel, two 50 mm notches from the left edge at y = 75 and 125 mm; the first node
+    column between the notches moves at ``load`` = V0 (m/s) along +x from t = 0 (u_y free).
+    δ = 2 mm, Δx = 0.5 mm, Δt = 50 ns, 80 µs, dumps every 2.5 µs; coupled: XFE nodes at x < 43 mm.
+    ``case`` is accepted for a uniform interface and must be 1; ``material``, ``G_c``, ``s_c`` as
+    :func:`branching`.
+    """
+    options = dict(locals())
+    require_choice("case", case, (1,))
+    check_times(dt, t_end, dump_interval)
+    material, material_name = _material("maraging_steel", material, G_c)
+    _require_impact_speed(load, material)
+    lattice = _lattice(100e-3, 200e-3, dx, horizon, material.thickness)
+    dx, horizon = lattice.dx, float(horizon)
+    notches = (Segment((0.0, 75e-3), (50e-3, 75e-3)), Segment((0.0, 125e-3), (50e-3, 125e-3)))
+    _, y = lattice.coordinates()
+    mask = np.zeros((2,) + lattice.shape, bool)
+    mask[0] = lattice.edge("left") & (y > 75e-3) & (y < 125e-3)
+    built, history = _build(model, lattice, material, horizon, KW_INTERFACE_X, dtype, cracks=notches,
+                            velocity_bc=(mask, np.where(mask, load, 0.0)), partial_volume=partial_volume, s_c=s_c)
+    config = dict(case="kalthoff_winkler", paper_case=case, model=model, material=material_name, dx_m=dx,
+                  horizon_m=horizon, impact_velocity_m_s=load, partial_volume=partial_volume,
+                  G_c_j_m2=float(material.G_c), s_c=s_c,
+                  notches=[[list(n.start), list(n.end)] for n in notches], plate_m=[lattice.length, lattice.height],
+                  thickness_m=lattice.thickness)
+    return make_simulation("kalthoff_winkler", built, history, lattice=lattice, dt=dt, t_end=t_end,
+                           dump_interval=dump_interval, cracks=notches, config=config, allow_unstable=allow_unstable,
+                           scheme=scheme, recipe=_recipe("kalthoff_winkler", options))
+
+
+CASES = {"branching": branching, "crack_speed": crack_speed, "kalthoff_winkler": kalthoff_winkler}
+
+
+def get_case(name: str, **options) -> Simulation:
+    """Build the built-in case ``name`` (one of :data:`CASES`) with keyword ``options``."""
+    require_choice("case name", name, tuple(CASES))
+    return CASES[name](**options)

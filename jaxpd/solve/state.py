@@ -1,0 +1,81 @@
+"""The state of a run, its start at t = 0, and the health check every scheme applies after a step."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from jaxpd.model import AbstractModel, tree_apply
+from jaxpd.solve.results import RESULTS, all_finite
+
+
+class State(eqx.Module):
+    """The state of a run.
+
+    - ``u``, ``v``, ``a``: displacement (m), velocity (m/s), acceleration (m/s²): ``(2, ny, nx)``
+      for a PD model, a pytree of dof blocks for others (e.g. XFEM: standard and enriched dofs).
+    - ``bonds``: bond history (see :mod:`jaxpd.pd.breaking`).
+    - ``t``: time (s); ``step``: steps taken.
+    - ``result``: a :class:`~jaxpd.solve.RESULTS` item, ``successful`` while the run is healthy;
+      ``failed_step``: the first step that was not, −1 while it is.
+    """
+
+    u: object
+    v: object
+    a: object
+    bonds: object
+    t: jnp.ndarray
+    step: jnp.ndarray
+    failed_step: jnp.ndarray
+    result: RESULTS
+
+
+class Initial(eqx.Module):
+    """A start at t = 0 for :func:`~jaxpd.solve.simulate`, built inside it by the scheme's ``init``:
+    the bond ``history`` and, optionally, the displacement ``u0`` (m). Lets an adjoint reverse the
+    initial state together with the steps (:class:`~jaxpd.solve.BinomialCheckpointAdjoint`)."""
+
+    history: object
+    u0: object = None
+
+
+def acceleration(model: AbstractModel, u, history):
+    """``(a, history)``: M⁻¹(F − K u) on the free dofs (0 on prescribed ones), bonds broken at ``u`` first."""
+    force, history = model.internal_force(u, history)
+    return tree_apply(lambda f, load, free, inv: free * (f + load) * inv, force, model.load, model.free,
+                      model.inverse_mass), history
+
+
+def step_outcome(model: AbstractModel, u, v) -> RESULTS:
+    """What a step's end state says: ``non_finite`` if any of ``u``, ``v`` is NaN or infinite, else
+    ``unstable`` if a dof speed reached the bar wave speed sqrt(E/ρ) (m/s), else ``successful``.
+
+    A particle speed v means a strain of about v/c: a stable small-strain run stays far below
+    it, while an unstable one passes it within a few steps, long before its numbers overflow.
+    """
+    limit = jnp.sqrt(model.material.E / model.material.rho)
+    peak = jnp.max(jnp.stack([jnp.max(jnp.abs(leaf), initial=0.0) for leaf in jax.tree.leaves(v)]))
+    finite = all_finite((u, v))
+    return RESULTS.where(finite, RESULTS.where(peak < limit, RESULTS.successful, RESULTS.unstable),
+                         RESULTS.non_finite)
+
+
+@eqx.filter_jit
+def initial_state(model: AbstractModel, history, u0=None) -> State:
+    """State at t = 0: ``u0`` (default 0), prescribed velocities, a0 = M⁻¹(F − K u0).
+
+    A model whose fixed-capacity tables overflowed starts with ``RESULTS.capacity_overflow``.
+    """
+    u0 = tree_apply(jnp.zeros_like, model.mass) if u0 is None else tree_apply(lambda x: jnp.asarray(x, model.dtype), u0)
+    a0, history = acceleration(model, u0, history)
+    return State(
+        u=u0,
+        v=tree_apply(lambda free, vel: (1 - free) * vel, model.free, model.velocity),
+        a=a0,
+        bonds=history,
+        t=jnp.zeros((), model.dtype),
+        step=jnp.zeros((), jnp.int32),
+        failed_step=jnp.where(model.overflow(), 0, -1).astype(jnp.int32),
+        result=RESULTS.where(model.overflow(), RESULTS.capacity_overflow, RESULTS.successful),
+    )

@@ -1,0 +1,154 @@
+"""The model contract (jaxpd.model) on tiny plates of all three models: restoring-force sign,
+Newton's third law, parameter changes, and the results a run reports (jaxpd.solve.RESULTS)."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxpd
+
+DX = 1e-3
+
+
+def _plate(kind, nx=24, ny=12, dtype=jnp.float64):
+    """A small notched plate as a ``(lattice, model, history)`` of model ``kind``."""
+    lattice = jaxpd.Lattice(nx=nx, ny=ny, dx=DX, thickness=1e-3)
+    notch = jaxpd.Segment((0.0, ny * DX / 2), (nx * DX / 3, ny * DX / 2))
+    load = jaxpd.traction_load(lattice, "top", 5e6) + jaxpd.traction_load(lattice, "bottom", 5e6)
+    mat = jaxpd.duran50()
+    if kind == "pd":
+        return lattice, *jaxpd.build_model(lattice, mat, 3 * DX, cracks=(notch,), load=load, dtype=dtype)
+    if kind == "xfem":
+        return lattice, *jaxpd.build_xfem_model(lattice, mat, cracks=(notch,), load=load, dtype=dtype, tip_enrichment=True,
+                                                power_iterations=30)
+    return lattice, *jaxpd.build_coupled_model(lattice, mat, 3 * DX, 6.5 * DX, cracks=(notch,), load=load,
+                                               dtype=dtype, power_iterations=30)
+
+
+def _random_dofs(model, seed=0, scale=1e-6):
+    leaves, treedef = jax.tree.flatten(model.mass)
+    keys = jax.random.split(jax.random.PRNGKey(seed), len(leaves))
+    return jax.tree.unflatten(treedef, [scale * jax.random.normal(k, x.shape, x.dtype) for k, x in zip(keys, leaves)])
+
+
+@pytest.mark.parametrize("kind", ["pd", "xfem", "coupled"])
+def test_internal_force_is_the_restoring_force(x64, kind):
+    """internal_force = −K d with K the stiffness action, for every model (no bond breaks at 1e-9 m)."""
+    _, model, history = _plate(kind)
+    d = _random_dofs(model, scale=1e-9)
+    force, _ = model.internal_force(d, history)
+    k_d = model.stiffness(d, history)
+    for f, k in zip(jax.tree.leaves(force), jax.tree.leaves(k_d)):
+        np.testing.assert_allclose(np.asarray(f), -np.asarray(k), rtol=1e-12, atol=1e-12 * float(jnp.abs(k).max()))
+    energy = sum(float(jnp.vdot(x, y)) for x, y in zip(jax.tree.leaves(d), jax.tree.leaves(k_d)))
+    assert energy > 0  # K is positive definite on a free, loaded plate: the force restores
+
+
+@pytest.mark.parametrize("periodic", [False, True])
+def test_pd_forces_obey_newtons_third_law(x64, periodic):
+    """Bond forces come in equal and opposite pairs: they sum to zero for any u, broken bonds or not."""
+    lattice = jaxpd.Lattice(nx=20, ny=10, dx=DX, thickness=1e-3)
+    model, history = jaxpd.build_model(lattice, jaxpd.duran50(), 3 * DX, periodic_y=periodic, dtype=jnp.float64)
+    for seed, scale in ((0, 1e-7), (1, 1e-4)):  # 1e-4 m breaks many bonds
+        u = _random_dofs(model, seed, scale)
+        force, new = model.internal_force(u, history)
+        scale_f = float(jnp.abs(force).max())
+        assert scale_f > 0
+        np.testing.assert_allclose(np.asarray(jnp.sum(force, axis=(1, 2))), 0.0, atol=1e-11 * scale_f * force[0].size)
+    assert float(model.n_broken(new)) > 0  # the large displacement broke bonds
+
+
+@pytest.mark.parametrize("kind", ["pd", "xfem", "coupled"])
+def test_with_parameters_scales_every_stiffness_with_E(x64, kind):
+    _, model, history = _plate(kind)
+    d = _random_dofs(model, scale=1e-9)
+    stiffer = model.with_parameters(E=2 * float(model.material.E))
+    for a, b in zip(jax.tree.leaves(model.stiffness(d, history)), jax.tree.leaves(stiffer.stiffness(d, history))):
+        np.testing.assert_allclose(np.asarray(b), 2 * np.asarray(a), rtol=1e-12, atol=1e-30)
+    assert stiffer.stable_dt() == pytest.approx(model.stable_dt() / np.sqrt(2), rel=1e-6)
+    assert float(stiffer.parameters()["E"]) == pytest.approx(2 * 65e9)
+    louder = model.with_parameters(load_scale=3.0)
+    for a, b in zip(jax.tree.leaves(model.load), jax.tree.leaves(louder.load)):
+        np.testing.assert_allclose(np.asarray(b), 3 * np.asarray(a))
+
+
+@pytest.mark.parametrize("kind", ["pd", "coupled"])
+def test_s_c_and_G_c_stay_consistent(x64, kind):
+    _, model, _ = _plate(kind)
+    p = model.parameters()
+    assert float(p["s_c"]) == pytest.approx(float(jaxpd.critical_stretch(model.material, 3 * DX)), rel=1e-12)
+    tougher = model.with_parameters(G_c=4 * float(p["G_c"]))
+    assert float(tougher.parameters()["s_c"]) == pytest.approx(2 * float(p["s_c"]), rel=1e-12)  # s_c ∝ sqrt(G_c)
+    given = model.with_parameters(s_c=2e-3)
+    q = given.parameters()
+    assert float(q["s_c"]) == 2e-3
+    assert float(q["G_c"]) == pytest.approx(float(jaxpd.fracture_energy(model.material, 2e-3, 3 * DX)), rel=1e-12)
+    assert float(jaxpd.critical_stretch(given.material, 3 * DX)) == pytest.approx(2e-3, rel=1e-12)
+    with pytest.raises(ValueError, match="s_c or G_c, not both"):
+        model.with_parameters(s_c=1e-3, G_c=100.0)
+
+
+def test_with_parameters_is_differentiable_and_vmappable(x64):
+    _, model, history = _plate("pd")
+    u = _random_dofs(model, scale=1e-9)
+
+    def energy(E):
+        m = model.with_parameters(E=E)
+        return jnp.vdot(u, m.stiffness(u, history))
+
+    E = float(model.material.E)
+    assert float(jax.grad(energy)(E)) == pytest.approx(float(energy(E)) / E, rel=1e-10)  # K ∝ E
+    np.testing.assert_allclose(jax.vmap(energy)(jnp.asarray([E, 2 * E])), [energy(E), 2 * energy(E)], rtol=1e-12)
+
+
+def test_xfem_has_no_critical_stretch():
+    _, model, _ = _plate("xfem", dtype=jnp.float32)
+    assert model.parameters()["s_c"] is None
+    with pytest.raises(ValueError, match="no bonds"):
+        model.with_parameters(s_c=1e-3)
+
+
+def test_nan_is_caught_in_arrays_past_the_xla_max_bug():
+    """XLA's CPU max ignores NaN in arrays of 4096+ elements; the health check must not rely on it."""
+    lattice = jaxpd.Lattice(nx=100, ny=50, dx=DX, thickness=1e-3)  # 2 × 5000 dofs ≥ 8192
+    model, history = jaxpd.build_model(lattice, jaxpd.duran50(), 3 * DX)
+    model = eqx.tree_at(lambda m: m.load, model, model.load.at[1, 25, 60].set(jnp.nan))
+    state = jaxpd.initial_state(model, history)
+    solution = jaxpd.simulate(model, state, jaxpd.CentralDifference(), 25e-9, n_steps=3)
+    assert bool(solution.result == jaxpd.RESULTS.non_finite) and int(solution.state.failed_step) == 1
+    assert jaxpd.RESULTS[solution.result] == jaxpd.RESULTS[jaxpd.RESULTS.non_finite]
+
+
+def test_an_unstable_step_is_reported_and_the_first_failure_sticks():
+    lattice, model, history = _plate("pd", dtype=jnp.float32)
+    model = model.with_parameters(s_c=1.0)  # no breaking: a shattered plate is not unstable
+    state = jaxpd.initial_state(model, history)
+    solution = jaxpd.simulate(model, state, jaxpd.CentralDifference(), 4 * model.stable_dt(), n_steps=300)
+    assert bool(solution.result == jaxpd.RESULTS.unstable)
+    first = int(solution.state.failed_step)
+    assert 0 < first < 300
+    again = jaxpd.simulate(model, solution.state, jaxpd.CentralDifference(), 4 * model.stable_dt(), n_steps=50)
+    assert int(again.state.failed_step) == first and bool(again.result == jaxpd.RESULTS.unstable)
+
+
+def test_run_raises_with_what_was_observed():
+    sim = jaxpd.branching(1, load=1e12, t_end=2e-6)
+    with pytest.raises(jaxpd.InstabilityError, match="below the stable step"):
+        jaxpd.run(sim, progress=False)
+
+
+def test_simulate_saves_and_masks(x64):
+    _, model, history = _plate("pd")
+    state = jaxpd.initial_state(model, history)
+    scheme, dt = jaxpd.CentralDifference(), 0.5 * model.stable_dt()
+    whole = jaxpd.simulate(model, state, scheme, dt, n_steps=12, save=lambda m, s: s.t, save_every=4)
+    np.testing.assert_allclose(np.asarray(whole.saved), [4 * dt, 8 * dt, 12 * dt], rtol=1e-12)
+    part = jaxpd.simulate(model, state, scheme, dt, n_steps=12, quota=jnp.asarray(5))
+    five = jaxpd.simulate(model, state, scheme, dt, n_steps=5)
+    assert int(part.state.step) == 5
+    for a, b in zip(jax.tree.leaves(part.state), jax.tree.leaves(five.state)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    with pytest.raises(ValueError, match="must divide"):
+        jaxpd.simulate(model, state, scheme, dt, n_steps=10, save=lambda m, s: s.t, save_every=4)
