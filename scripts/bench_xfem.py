@@ -62,7 +62,7 @@ def main() -> None:
         u = jnp.asarray(rng.normal(size=(2, NY, NX)) * 1e-6, dtype)
         a = jnp.asarray(rng.normal(size=(enr.capacity, 2)) * 1e-6, dtype)
 
-        xfe_force = jax.jit(lambda u, a, enr=enr, k_e=k_e: xfem.internal_force(u, a, k_e, enr))
+        xfe_force = jax.jit(lambda u, a, enr=enr, k_e=k_e: xfem.stiffness_action(u, a, k_e, enr))
         enriched_only = jax.jit(lambda u, a, enr=enr: xfem.enriched_force(u, a, enr))
         family, alive = build_family(lat, horizon, micromodulus(mat, horizon), dtype=dtype)
         s_c = jnp.asarray(critical_stretch(mat, horizon), dtype)

@@ -1,6 +1,8 @@
 """The model contract (jaxpd.model) on tiny plates of all three models: restoring-force sign,
 Newton's third law, parameter changes, and the results a run reports (jaxpd.solve.RESULTS)."""
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -12,8 +14,9 @@ import jaxpd
 DX = 1e-3
 
 
+@functools.cache
 def _plate(kind, nx=24, ny=12, dtype=jnp.float64):
-    """A small notched plate as a ``(lattice, model, history)`` of model ``kind``."""
+    """A small notched plate as a ``(lattice, model, history)`` of model ``kind`` (built once per session)."""
     lattice = jaxpd.Lattice(nx=nx, ny=ny, dx=DX, thickness=1e-3)
     notch = jaxpd.Segment((0.0, ny * DX / 2), (nx * DX / 3, ny * DX / 2))
     load = jaxpd.traction_load(lattice, "top", 5e6) + jaxpd.traction_load(lattice, "bottom", 5e6)

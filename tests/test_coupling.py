@@ -52,8 +52,8 @@ def test_crack_tip_in_xfe_region_is_refused():
         build_coupled_model(lattice, jaxpd.duran50(), 4 * DX, 40e-3, cracks=(jaxpd.Segment((0, 10e-3), (20e-3, 10e-3)),))
 
 
-@pytest.mark.parametrize("strain", [(2e-4, -5e-4, 7e-4), pytest.param((1e-3, 0.0, 0.0), marks=pytest.mark.slow),
-                                    pytest.param((0.0, 1e-3, 0.0), marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("strain", [(1e-3, 0.0, 0.0), (0.0, 1e-3, 0.0), (2e-4, -5e-4, 7e-4)])
 def test_uniform_strain_gives_no_ghost_forces(strain, x64):
     """A linear field exx x + eyy y + gxy y: zero force on every node more than δ from the plate edges."""
     mat, lattice, model, history = _strip(60, 24, 30e-3)

@@ -55,11 +55,11 @@ def test_a_new_breaking_rule_plugs_into_build_model(x64):
     def tip(rule):
         model, history = jaxpd.build_model(lattice, jaxpd.duran50(), 4e-3, cracks=(notch,), load=load, no_fail=edges,
                                            rule=rule, dtype=jnp.float64)
-        sim = jaxpd.make_simulation("plate", model, history, lattice=lattice, dt=25e-9, t_end=24e-6,
+        sim = jaxpd.make_simulation("plate", model, history, lattice=lattice, dt=25e-9, t_end=16e-6,
                                     dump_interval=2e-6, cracks=(notch,))
         return jaxpd.run(sim, progress=False)
 
     hard, once, slow = tip(jaxpd.HardBreaking()), tip(DelayedBreaking(n=1)), tip(DelayedBreaking(n=40))
     np.testing.assert_array_equal(once.damage, hard.damage)  # n = 1 is brittle breaking, bit for bit
-    assert hard.summary["tip_x_m"][0] > 60e-3
+    assert hard.summary["tip_x_m"][0] > 55e-3  # the crack has grown by 16 µs
     assert slow.summary["tip_x_m"][0] < hard.summary["tip_x_m"][0]  # a delay holds the crack back

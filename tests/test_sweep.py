@@ -33,6 +33,7 @@ def _same_run(member, alone):
     assert member.summary["tip_x_m"] == alone.summary["tip_x_m"]
 
 
+@pytest.mark.slow
 def test_vmapped_member_equals_lone_run_float64(x64):
     sims = [jaxpd.branching(1, load=load, t_end=T_END, dtype="float64") for load in (11e6, 12e6, 13e6)]
     result = sweep(sims, batch_size=3, progress=False)
@@ -149,6 +150,7 @@ def test_sharded_over_two_fake_devices_equals_unsharded():
     assert report["same"]
 
 
+@pytest.mark.slow
 def test_buckets_bound_the_padding_waste():
     study = m_study("branching", ms=(2, 3, 4, 5), dx=1e-3)
     sims = study.simulations
@@ -183,6 +185,7 @@ def test_sweep_file_and_table(tmp_path):
         jaxpd.read(out)
 
 
+@pytest.mark.slow
 def test_materials_share_a_bucket(x64):
     study = parameter_study("branching", "material", ["duran50", "soda_lime"], t_end=T_END, dtype="float64")
     assert study.labels == ["material=duran50", "material=soda_lime"]

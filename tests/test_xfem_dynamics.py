@@ -34,8 +34,8 @@ def row_crack(nx, ny, frac=0.5):
     return [Segment((0.0, y), (nx * DX, y))]
 
 
-def internal_force(k, enr):
-    return lambda d: xfem.internal_force(d[0], d[1], k, enr)
+def stiffness(k, enr):
+    return lambda d: xfem.stiffness_action(d[0], d[1], k, enr)
 
 
 def test_lumped_mass_halving_crack():
@@ -103,7 +103,7 @@ def critical_ratio(cracks, n=20):
     m_u, m_a = xfem.lumped_mass(mat, DX, enr)
     key_u, key_a = jax.random.split(jax.random.PRNGKey(0))
     x0 = (jax.random.normal(key_u, (2, n, n)), jax.random.normal(key_a, (enr.capacity, 2)))
-    dt = jax.jit(lambda x: xfem.critical_time_step(internal_force(k, enr), (m_u[None], m_a[:, None]), x, 2000))(x0)
+    dt = jax.jit(lambda x: xfem.critical_time_step(stiffness(k, enr), (m_u[None], m_a[:, None]), x, 2000))(x0)
     return float(dt) / (DX / float(longitudinal_speed(mat)))
 
 
@@ -123,5 +123,5 @@ def test_power_iteration_matches_dense_eigenvalue():
     lam = np.linalg.eigvalsh(s[:, None] * K * s[None, :]).max()
     key_u, key_a = jax.random.split(jax.random.PRNGKey(1))
     x0 = (jax.random.normal(key_u, (2, 8, 8)), jax.random.normal(key_a, (enr.capacity, 2)))
-    est = jax.jit(lambda x: xfem.max_eigenvalue(internal_force(k, enr), (m_u[None], m_a[:, None]), x, 3000))(x0)
+    est = jax.jit(lambda x: xfem.max_eigenvalue(stiffness(k, enr), (m_u[None], m_a[:, None]), x, 3000))(x0)
     assert float(est) == pytest.approx(lam, rel=1e-3)

@@ -76,7 +76,7 @@ def test_row_mask_zeroes_standard_rows_only():
     assert np.array_equal(np.asarray(fu)[:, :, :7], np.asarray(fu_all)[:, :, :7])
     assert np.array_equal(np.asarray(fs)[:, :, :7], np.asarray(fs_all)[:, :, :7])
     assert np.array_equal(np.asarray(fa), np.asarray(fa_all))  # enriched rows are kept
-    f_tot, fa_tot = jax.jit(xfem.internal_force)(u, a, k, enr, active)
+    f_tot, fa_tot = jax.jit(xfem.stiffness_action)(u, a, k, enr, active)
     assert np.allclose(np.asarray(f_tot), np.asarray(fu + fs), rtol=1e-13, atol=1e-13 * float(jnp.abs(fs).max()))
     assert np.allclose(np.asarray(fa_tot), np.asarray(fa), rtol=1e-13)
 

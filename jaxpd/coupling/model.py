@@ -38,7 +38,7 @@ from jaxpd.pd.force import PDForce
 from jaxpd.xfem.cut import classify
 from jaxpd.xfem.element import q4_stiffness
 from jaxpd.xfem.enrichment import Enrichment, build_enrichment
-from jaxpd.xfem.enrichment import internal_force as xfe_force
+from jaxpd.xfem.enrichment import stiffness_action as xfe_stiffness
 from jaxpd.xfem.mass import lumped_mass
 from jaxpd.xfem.model import AbstractLumpedModel, cut_elements
 from jaxpd.xfem.stability import critical_time_step
@@ -85,7 +85,7 @@ class CoupledModel(AbstractLumpedModel):
         """K d on the three dof blocks from the PD window's K u (``k_pd``) and the XFE elements."""
         left, right, a = dofs
         shared = self.n_xfe + 1 - self.pd_start
-        k_x, k_a = xfe_force(jnp.concatenate([left, right[:, :, :shared]], axis=-1), a, self.element_stiffness,
+        k_x, k_a = xfe_stiffness(jnp.concatenate([left, right[:, :, :shared]], axis=-1), a, self.element_stiffness,
                              self.enrichment, self.xfe_rows)
         k_right = k_pd + jnp.pad(k_x[:, :, self.pd_start :], ((0, 0), (0, 0), (0, right.shape[-1] - shared)))
         return k_x[:, :, : self.pd_start], k_right, k_a

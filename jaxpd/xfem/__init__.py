@@ -13,7 +13,7 @@ from jaxpd.xfem.enrichment import EnrichedBlock as EnrichedBlock
 from jaxpd.xfem.enrichment import Enrichment as Enrichment
 from jaxpd.xfem.enrichment import build_enrichment as build_enrichment
 from jaxpd.xfem.enrichment import enriched_force as enriched_force
-from jaxpd.xfem.enrichment import internal_force as internal_force
+from jaxpd.xfem.enrichment import stiffness_action as stiffness_action
 from jaxpd.xfem.fracture import crack_opening as crack_opening
 from jaxpd.xfem.fracture import displacement_at as displacement_at
 from jaxpd.xfem.fracture import stress_intensity as stress_intensity

@@ -189,8 +189,9 @@ def enriched_force(u: jnp.ndarray, a: jnp.ndarray, enrichment: Enrichment, row_a
     return _rows(_add_to_grid(jnp.zeros_like(u), corner_forces), row_active), f_a
 
 
-def internal_force(u: jnp.ndarray, a: jnp.ndarray, k_e: jnp.ndarray, enrichment: Enrichment, row_active=None):
-    """Internal force of the whole XFE region: standard stencil elements plus enriched blocks.
+def stiffness_action(u: jnp.ndarray, a: jnp.ndarray, k_e: jnp.ndarray, enrichment: Enrichment, row_active=None):
+    """K d of the whole XFE region (N), standard stencil elements plus enriched blocks: the
+    stiffness action, whose negative is the restoring force (the model contract's ``internal_force``).
 
     Same arguments and returns as :func:`enriched_force`, with ``k_e`` (8, 8) (N/m) the standard
     element stiffness; the enriched corner forces are scattered straight into the stencil's force.

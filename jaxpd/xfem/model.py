@@ -18,7 +18,7 @@ from jaxpd.materials import Material
 from jaxpd.model import REGIONS, AbstractModel
 from jaxpd.xfem.cut import classify
 from jaxpd.xfem.element import q4_stiffness
-from jaxpd.xfem.enrichment import Enrichment, build_enrichment, internal_force
+from jaxpd.xfem.enrichment import Enrichment, build_enrichment, stiffness_action
 from jaxpd.xfem.mass import lumped_mass
 from jaxpd.xfem.stability import critical_time_step
 
@@ -77,7 +77,7 @@ class XFEMModel(AbstractLumpedModel):
 
     def stiffness(self, dofs, history):
         """K d (N) on both dof blocks."""
-        return internal_force(dofs[0], dofs[1], self.element_stiffness, self.enrichment)
+        return stiffness_action(dofs[0], dofs[1], self.element_stiffness, self.enrichment)
 
     def damage(self, history) -> jnp.ndarray:
         return jnp.zeros(self.mass[0].shape[1:], self.dtype)
@@ -155,7 +155,7 @@ def build_xfem_model(
     x0 = (jax.random.normal(key_u, shape, dtype), jax.random.normal(key_a, zeros_a.shape, dtype))
 
     def stiffness(d):
-        return internal_force(d[0], d[1], k_e, enrichment)
+        return stiffness_action(d[0], d[1], k_e, enrichment)
 
     dt_crit = float(jax.jit(lambda x: critical_time_step(stiffness, mass, x, power_iterations))(x0))
     model = XFEMModel(
