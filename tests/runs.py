@@ -1,6 +1,7 @@
 """Helpers shared by the test modules: built-in case runs (each run once per session), energy drift."""
 
 import functools
+import subprocess
 
 import jax
 
@@ -14,6 +15,18 @@ def case_run(name: str, case: int, model: str = "pd", dtype: str = "float32") ->
         with jax.enable_x64(True):
             return jaxpd.run(jaxpd.get_case(name, case=case, model=model, dtype=dtype), progress=False)
     return jaxpd.run(jaxpd.get_case(name, case=case, model=model, dtype=dtype), progress=False)
+
+
+def cli(capsys, *args) -> subprocess.CompletedProcess:
+    """``jaxpd ARGS`` run in this process (no interpreter start-up per call), as a completed process."""
+    from jaxpd.cli import main
+
+    try:
+        code = main([str(a) for a in args])
+    except SystemExit as exit:  # argparse errors
+        code = exit.code
+    out, err = capsys.readouterr()
+    return subprocess.CompletedProcess(args, code, out, err)
 
 
 def advance(model, state, dt, n_steps: int, scheme=jaxpd.CentralDifference()):

@@ -10,12 +10,12 @@ import h5py
 import jax
 import numpy as np
 import pytest
+from runs import cli
 
 import jaxpd
 from jaxpd.run import runner
 from jaxpd.io.hdf5 import read_checkpoint
 from jaxpd.cases import resume
-from jaxpd.cli import main
 
 # Branching case 1, float64: 800 steps, 21 dumps, a few seconds of stepping after the 5th dump.
 RUN = ["branching", "--case", "1", "--dtype", "float64", "--t-end", "20e-6", "--dump-interval", "1e-6"]
@@ -125,11 +125,8 @@ def test_resume_refuses_files_without_a_checkpoint(tmp_path, capsys):
              (["branching", "--resume", str(plain), "--dt", "1e-8"], "drop CASE, --dt"),
              ([], "give a CASE")]
     for args, words in cases:
-        try:
-            code = main(["run", *args])
-        except SystemExit as exit:  # argparse errors
-            code = exit.code
-        stderr = capsys.readouterr().err
+        proc = cli(capsys, "run", *args)
+        code, stderr = proc.returncode, proc.stderr
         lines = stderr.strip().splitlines()
         assert code == 2 and len(lines) == 1 and "Traceback" not in stderr, (args, stderr)
         assert words in lines[0], (args, lines[0])

@@ -1,35 +1,25 @@
 """The `jaxpd` command, the HDF5 output and the error paths."""
 
 import json
-import subprocess
 
 import h5py
 import numpy as np
 import pytest
 
+from runs import cli
+
 import jaxpd
-from jaxpd.cli import main
-
-
-def _cli(capsys, *args) -> subprocess.CompletedProcess:
-    """``jaxpd ARGS`` run in this process (no interpreter start-up per call), as a completed process."""
-    try:
-        code = main([str(a) for a in args])
-    except SystemExit as exit:  # argparse errors
-        code = exit.code
-    out, err = capsys.readouterr()
-    return subprocess.CompletedProcess(args, code, out, err)
 
 
 def test_run_and_info_json(tmp_path, capsys):
     out = tmp_path / "b.h5"
-    proc = _cli(capsys, "run", "branching", "--case", "1", "--t-end", "4e-6", "--out", str(out), "--json", "--quiet")
+    proc = cli(capsys, "run", "branching", "--case", "1", "--t-end", "4e-6", "--out", str(out), "--json", "--quiet")
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     for key in ("n_nodes", "n_bonds", "n_steps", "wall_s", "branch_x_m", "tip_x_m", "max_speed_m_s", "dtype"):
         assert key in summary
     assert summary["n_nodes"] == 4000 and summary["n_steps"] == 160 and summary["dtype"] == "float32"
-    info = _cli(capsys, "info", str(out), "--json")
+    info = cli(capsys, "info", str(out), "--json")
     assert info.returncode == 0, info.stderr
     back = json.loads(info.stdout)
     assert back["n_steps"] == 160 and back["tip_x_m"] == summary["tip_x_m"]
@@ -54,7 +44,7 @@ def test_run_and_info_json(tmp_path, capsys):
     ],
 )
 def test_bad_cli_input_is_one_line_exit_2(args, words, tmp_path, capsys):
-    proc = _cli(capsys, *args, "--out", str(tmp_path / "x.h5")) if args[0] == "run" else _cli(capsys, *args)
+    proc = cli(capsys, *args, "--out", str(tmp_path / "x.h5")) if args[0] == "run" else cli(capsys, *args)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in proc.stderr
@@ -69,7 +59,7 @@ def test_info_refuses_unreadable_and_foreign_files(tmp_path, capsys):
         f["x"] = np.zeros(3)
     for path, words in ((junk, "not a readable HDF5 file"), (foreign, "not a jaxpd output file"),
                         (tmp_path / "missing.h5", "not a readable HDF5 file")):
-        proc = _cli(capsys, "info", str(path))
+        proc = cli(capsys, "info", str(path))
         assert proc.returncode == 2
         assert len(proc.stderr.strip().splitlines()) == 1 and words in proc.stderr
 
@@ -97,17 +87,17 @@ def test_instability_stops_the_run_and_keeps_earlier_dumps(tmp_path, capsys):
     assert data.damage.shape[0] >= 1
     assert np.all(data.steps < err.value.step)  # every dump kept is from before the bad step
     assert np.all(np.isfinite(data.damage))
-    proc = _cli(capsys, "run", "branching", "--dt", "1.2e-6", "--t-end", "400e-6", "--dump-interval", "12e-6",
+    proc = cli(capsys, "run", "branching", "--dt", "1.2e-6", "--t-end", "400e-6", "--dump-interval", "12e-6",
                 "--allow-unstable", "--quiet", "--out", str(tmp_path / "u2.h5"))
     assert proc.returncode == 3 and "unstable" in proc.stderr and "Traceback" not in proc.stderr
 
 
 @pytest.mark.slow
 def test_calibrate_command(tmp_path, capsys):
-    proc = _cli(capsys, "calibrate", "crack_speed", "--mean-speed", "1580", "--window", "6e-6", "16e-6", "--t-end", "16e-6",
+    proc = cli(capsys, "calibrate", "crack_speed", "--mean-speed", "1580", "--window", "6e-6", "16e-6", "--t-end", "16e-6",
                 "--steps", "2", "--json")
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     assert result["parameter"] == "G_c" and result["n_steps"] == 2 and result["value"] > 0
-    bad = _cli(capsys, "calibrate", "crack_speed", "--history", str(tmp_path / "missing.csv"))
+    bad = cli(capsys, "calibrate", "crack_speed", "--history", str(tmp_path / "missing.csv"))
     assert bad.returncode == 2 and "--history file" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1

@@ -18,6 +18,7 @@ import h5py
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from runs import cli
 
 import jaxpd
 from jaxpd.cli import main
@@ -30,12 +31,8 @@ RUN = ["run", "branching", "--case", "1", "--t-end", "1e-7", "--quiet"]
 
 def _cli(capsys, *args):
     """``(exit code, stdout, stderr)`` of ``jaxpd ARGS`` run in this process."""
-    try:
-        code = main([str(a) for a in args])
-    except SystemExit as exit:  # argparse errors
-        code = exit.code
-    out, err = capsys.readouterr()
-    return code, out, err
+    proc = cli(capsys, *args)
+    return proc.returncode, proc.stdout, proc.stderr
 
 
 def _refused(capsys, args, words, code=2):
