@@ -3,9 +3,9 @@
 Importing jaxpd changes no global JAX setting: choose float64 yourself with
 ``jax.config.update("jax_enable_x64", True)`` (or ``jaxpd run --dtype float64``).
 
-Layers (docs/architecture.md): ``geometry``, ``materials`` → ``model`` (the contract) → ``pd``,
-``xfem``, ``coupling`` → ``solve`` (schemes, :func:`simulate`) → ``io``, ``run`` → ``grad``,
-``sweeps`` → ``cases`` → ``plot``, ``cli``.
+Layers (docs/architecture.md): ``geometry``, ``materials`` → ``model`` (the contract), ``schedule``
+→ ``pd``, ``xfem``, ``coupling`` → ``solve`` (schemes, :func:`simulate`) → ``io``, ``run`` →
+``problem`` (:func:`discretise`) → ``grad``, ``sweeps`` → ``cases`` → ``plot``, ``cli``.
 """
 
 from jaxpd._version import __version__ as __version__
@@ -18,13 +18,15 @@ from jaxpd import xfem as xfem
 from jaxpd.cases import CASES as CASES
 from jaxpd.cases import Study as Study
 from jaxpd.cases import branching as branching
+from jaxpd.cases import crack_face_pressure as crack_face_pressure
 from jaxpd.cases import crack_speed as crack_speed
 from jaxpd.cases import delta_study as delta_study
 from jaxpd.cases import get_case as get_case
+from jaxpd.cases import hole_plate as hole_plate
+from jaxpd.cases import inclined_crack as inclined_crack
 from jaxpd.cases import kalthoff_winkler as kalthoff_winkler
 from jaxpd.cases import m_study as m_study
 from jaxpd.cases import parameter_study as parameter_study
-from jaxpd.cases import resume as resume
 from jaxpd.coupling import CoupledModel as CoupledModel
 from jaxpd.coupling import build_coupled_model as build_coupled_model
 from jaxpd.geometry import Lattice as Lattice
@@ -55,15 +57,23 @@ from jaxpd.model import AbstractModel as AbstractModel
 from jaxpd.observe import crack_history as crack_history
 from jaxpd.observe import crack_state as crack_state
 from jaxpd.pd import BondFamily as BondFamily
+from jaxpd.pd import BondTable as BondTable
 from jaxpd.pd import BreakingRule as BreakingRule
 from jaxpd.pd import HardBreaking as HardBreaking
 from jaxpd.pd import PDForce as PDForce
 from jaxpd.pd import PDModel as PDModel
 from jaxpd.pd import SigmoidBreaking as SigmoidBreaking
 from jaxpd.pd import StraightThroughBreaking as StraightThroughBreaking
+from jaxpd.pd import bond_table as bond_table
 from jaxpd.pd import build_family as build_family
 from jaxpd.pd import build_model as build_model
+from jaxpd.pd import intact_flags as intact_flags
 from jaxpd.pd import traction_load as traction_load
+from jaxpd.problem import Problem as Problem
+from jaxpd.problem import discretise as discretise
+from jaxpd.problem import read_problem as read_problem
+from jaxpd.problem import resume as resume
+from jaxpd.problem import write_problem as write_problem
 from jaxpd.run import CapacityError as CapacityError
 from jaxpd.run import InstabilityError as InstabilityError
 from jaxpd.run import Result as Result

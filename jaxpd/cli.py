@@ -86,11 +86,20 @@ def _parser() -> argparse.ArgumentParser:
 
     p = _Parser(prog="jaxpd", description="XFEM/peridynamics dynamic fracture simulator (SI units).")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    r = sub.add_parser("run", help="run a built-in case and write an HDF5 file")
-    r.add_argument("name", metavar="CASE", nargs="?", choices=sorted(CASES),
-                   help=f"one of {', '.join(sorted(CASES))} (none with --resume)")
-    r.add_argument("--model", default=None, choices=["pd", "coupled"],
-                   help="discretisation (default: pd for the glass plates, coupled for kalthoff_winkler)")
+    r = sub.add_parser("run", help="run a built-in case or a problem file and write an HDF5 file", epilog=(
+        "branching and crack_speed load the top and bottom edges and, as the paper does, keep the bonds within "
+        "one horizon of those edges unbreakable (a no-fail zone: the traction acts on the outermost node row, "
+        "which would otherwise tear off first); kalthoff_winkler has no no-fail zone. A problem file "
+        "(FILE.toml or FILE.json, layout in jaxpd/problem/spec.py) holds all of a run's settings: only --model "
+        "and --dtype may override them."))
+    r.add_argument("name", metavar="CASE|FILE.toml", nargs="?",
+                   help=f"a built-in case ({', '.join(sorted(CASES))}) or a problem file (none with --resume; "
+                   "see the note below)")
+    r.add_argument("--model", default=None, choices=["pd", "xfem", "coupled"],
+                   help="discretisation (default: pd for the glass plates, coupled for kalthoff_winkler; a problem "
+                   "file's own)")
+    r.add_argument("--write-problem", metavar="FILE.toml", default=None,
+                   help="write the case (with its options) as an editable problem file and stop")
     r.add_argument("--case", type=int, default=1, choices=sorted(HORIZONS),
                    help="paper case: delta = 4/2/1 mm (glass plates; kalthoff_winkler has case 1 only)")
     r.add_argument("--dx", type=_number("--dx"), help="lattice spacing (m), default horizon/4")
@@ -101,11 +110,13 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--dt", type=_number("--dt"), help="time step (s)")
     r.add_argument("--dump-interval", type=_number("--dump-interval"), help="time between dumps (s)")
     r.add_argument("--partial-volume", choices=["full", "linear", "exact"], default="full")
-    r.add_argument("--dtype", choices=["float32", "float64"], default="float32")
+    r.add_argument("--dtype", choices=["float32", "float64"], default=None, help="default float32 (a problem "
+                   "file's own)")
     r.add_argument("--scheme", choices=["explicit", "implicit"], default="explicit",
                    help="central difference (default) or the paper's implicit Newmark with BiCGSTAB")
     r.add_argument("--allow-unstable", action="store_true", help="accept dt above the stable step")
-    r.add_argument("--save-displacement", action="store_true", help="also dump displacement fields")
+    r.add_argument("--save-fields", action="store_true",
+                   help="also dump the nodal displacement and velocity and the bonds' intact flags")
     r.add_argument("--out", default=None, help="output HDF5 file (default jaxpd_CASE.h5)")
     r.add_argument("--checkpoint-every", type=_checkpoint_every, default=1, metavar="K",
                    help="save the integrator state for --resume every K dumps (default 1; 0: never)")
@@ -114,6 +125,13 @@ def _parser() -> argparse.ArgumentParser:
     _overwrite(r)
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--json", action="store_true", help="print the summary as JSON")
+    k = sub.add_parser("check", help="check a problem file and print what it builds, without running it")
+    k.add_argument("file", metavar="FILE.toml")
+    k.add_argument("--model", default=None, choices=["pd", "xfem", "coupled"], help="override the file's model")
+    k.add_argument("--plot", metavar="FIG.png", default=None,
+                   help="also draw the body, point sets, cracks and regions")
+    _overwrite(k)
+    k.add_argument("--json", action="store_true", help="print the counts as JSON")
     i = sub.add_parser("info", help="summarise a jaxpd HDF5 file (a run, or a sweep's table)")
     i.add_argument("file", metavar="FILE.h5")
     i.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -189,11 +207,54 @@ def _resume_conflicts(args) -> list[str]:
             for key, value in vars(args).items() if key not in ("quiet", "json") and value != plain[key]]
 
 
+def _is_problem_file(name: str) -> bool:
+    return name.endswith((".toml", ".json"))
+
+
+def _file_conflicts(args) -> list[str]:
+    """The case options given with a problem file (which holds them itself)."""
+    plain = vars(_parser().parse_args(["run", args.name]))
+    keep = ("quiet", "json", "out", "overwrite", "save_fields", "checkpoint_every", "model", "dtype", "name")
+    return ["--" + key.replace("_", "-") for key, value in vars(args).items() if key not in keep and value != plain[key]]
+
+
+def _case_simulation(args):
+    """The simulation of the built-in case ``args.name`` with the command's options."""
+    import inspect
+
+    from jaxpd.cases import CASES, get_case
+    from jaxpd.checks import require_choice
+
+    require_choice("CASE", args.name, tuple(sorted(CASES)))
+    accepted = inspect.signature(CASES[args.name]).parameters
+    plain = vars(_parser().parse_args(["run", args.name]))
+    options = {}
+    for key in ("case", "dtype", "partial_volume", "allow_unstable", "scheme", "model", "dx", "horizon", "load",
+                "t_end", "dt", "dump_interval"):
+        value = getattr(args, key)
+        if value != plain[key]:
+            require(key in accepted, f"case {args.name} has no option --{key.replace('_', '-')}")
+            options[key] = value
+    return get_case(args.name, **options)
+
+
+def _problem_simulation(args, path: str):
+    """The simulation of the problem file ``path``, with ``--model`` / ``--dtype`` overriding the file's."""
+    import jax
+
+    from jaxpd.problem import discretise, read_problem
+
+    problem = read_problem(path)
+    if (args.dtype or problem.spec["model"]["dtype"]) == "float64":
+        jax.config.update("jax_enable_x64", True)
+    return discretise(problem, model=args.model, dtype=args.dtype)
+
+
 def _run(args) -> int:
     import jax
 
-    from jaxpd.cases import resume
     from jaxpd.io.output import check_output
+    from jaxpd.problem import resume
     from jaxpd.run import run
 
     if args.resume is not None:
@@ -208,23 +269,49 @@ def _run(args) -> int:
             jax.config.update("jax_enable_x64", True)
         return _finish(lambda: resume(out, progress=None if not args.quiet else False), out, args.json)
     if args.name is None:
-        raise ValueError("give a CASE to run, or --resume FILE.h5")
-    out = check_output(args.out or f"jaxpd_{args.name}.h5", overwrite=args.overwrite)
+        raise ValueError("give a CASE or a problem file to run, or --resume FILE.h5")
+    from pathlib import Path
+
+    problem_file = _is_problem_file(args.name)
+    if problem_file:
+        conflicts = _file_conflicts(args)
+        if conflicts:
+            raise ValueError(f"a problem file holds the run's settings: drop {', '.join(conflicts)} (edit the file)")
+    stem = Path(args.name).stem if problem_file else args.name
+    if args.write_problem is not None:
+        from jaxpd.problem import Problem, write_problem
+
+        require(not problem_file, "--write-problem writes a built-in case; a problem file is one already")
+        sim = _case_simulation(args)
+        print(write_problem(Problem.from_dict(sim.config["problem"]), args.write_problem, overwrite=args.overwrite))
+        return 0
+    out = check_output(args.out or f"jaxpd_{stem}.h5", overwrite=args.overwrite)
     if args.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
-    from jaxpd.cases import get_case
-
-    options = dict(case=args.case, dtype=args.dtype, partial_volume=args.partial_volume,
-                   allow_unstable=args.allow_unstable, scheme=args.scheme)
-    for key in ("model", "dx", "horizon", "load", "t_end", "dt", "dump_interval"):
-        value = getattr(args, key)
-        if value is not None:
-            options[key] = value
-    sim = get_case(args.name, **options)
-    return _finish(lambda: run(sim, out, save_displacement=args.save_displacement,
+    sim = _problem_simulation(args, args.name) if problem_file else _case_simulation(args)
+    return _finish(lambda: run(sim, out, save_fields=args.save_fields,
                                progress=None if not args.quiet else False, checkpoint_every=args.checkpoint_every,
                                overwrite=args.overwrite),
                    str(out), args.json)
+
+
+def _check(args) -> int:
+    from jaxpd.io.output import check_output
+
+    if args.plot is not None:
+        check_output(args.plot, overwrite=args.overwrite, inputs=[args.file], what="image file")
+    sim = _problem_simulation(argparse.Namespace(model=args.model, dtype=None), args.file)
+    counts = dict(problem=sim.name, model=sim.config["model"], nodes=int(sim.lattice.n_nodes),
+                  body_nodes=int(sim.config.get("n_body_nodes", sim.lattice.n_nodes)), **sim.model.counts(),
+                  lattice=f"{sim.lattice.nx} x {sim.lattice.ny}, dx = {sim.lattice.dx:g} m",
+                  stable_dt_s=sim.model.stable_dt(), dt_s=sim.dt, n_steps=sim.n_steps, dump_every=sim.dump_every)
+    if args.plot is not None:
+        from jaxpd.plot_problem import problem_figure
+
+        problem_figure(sim, out=args.plot, overwrite=args.overwrite)
+        counts["figure"] = args.plot
+    _print_summary(counts, args.json)
+    return 0
 
 
 def _finish(execute, out: str, as_json: bool) -> int:
@@ -262,6 +349,13 @@ def _sweep_info(path: str, as_json: bool) -> int:
     return 0
 
 
+def _stored(data) -> str:
+    """What a run file holds per dump: ``name (dtype, shape)``; damage is float32 in every run."""
+    arrays = {name: getattr(data, name) for name in ("damage", "displacement", "velocity", "bond_intact")}
+    return ", ".join(f"{name} ({a.dtype}, {'x'.join(map(str, a.shape[1:]))})" for name, a in arrays.items()
+                     if a is not None)
+
+
 def _info(args) -> int:
     from jaxpd.io.hdf5 import read
     from jaxpd.io.output import being_written
@@ -278,7 +372,7 @@ def _info(args) -> int:
     fresh, _ = summarize(data.times, data.damage, data.lattice, data.cracks)
     summary.update({k: v for k, v in fresh.items() if k not in summary or k in ("n_dumps", "t_last_s")})
     summary.setdefault("status", "running" if running else "incomplete")
-    summary.update(file=args.file, case=data.case, version=data.version)
+    summary.update(file=args.file, case=data.case, version=data.version, stored_per_dump=_stored(data))
     for message in summary.get("warnings", []):
         print(f"jaxpd: warning: {message}", file=sys.stderr)
     _print_summary(summary, args.json)
@@ -421,7 +515,7 @@ def _failure(member) -> str:
     return member.result
 
 
-COMMANDS = {"run": _run, "info": _info, "calibrate": _calibrate, "plot": _plot, "xdmf": _xdmf, "sweep": _sweep}
+COMMANDS = {"run": _run, "check": _check, "info": _info, "calibrate": _calibrate, "plot": _plot, "xdmf": _xdmf, "sweep": _sweep}
 
 
 def _one_line_warnings(show):

@@ -151,14 +151,30 @@ class Segment:
 
     def clip_x(self, x_min: float) -> "Segment | None":
         """The part of the segment with x >= ``x_min`` (m), or None if there is none."""
-        (x0, y0), (x1, y1) = self.start, self.end
-        if max(x0, x1) <= x_min:
+        return self._clip(0, x_min, above=True)
+
+    def clip_box(self, lo, hi) -> "Segment | None":
+        """The part of the segment inside the box ``lo`` ≤ (x, y) ≤ ``hi`` (m), or None; each side
+        that cuts it puts the cut point exactly on that side."""
+        out = self
+        for axis in (0, 1):
+            for bound, above in ((lo[axis], True), (hi[axis], False)):
+                out = None if out is None else out._clip(axis, float(bound), above)
+        return out
+
+    def _clip(self, axis: int, bound: float, above: bool) -> "Segment | None":
+        """The part with coordinate ``axis`` >= ``bound`` (``above``) or <= it, or None."""
+        sign = 1.0 if above else -1.0
+        a, b = sign * self.start[axis], sign * self.end[axis]
+        if max(a, b) <= sign * bound:
             return None
-        if min(x0, x1) >= x_min:
+        if min(a, b) >= sign * bound:
             return self
-        t = (x_min - x0) / (x1 - x0)
-        cut = (x_min, y0 + t * (y1 - y0))
-        return Segment(cut, self.end) if x1 > x0 else Segment(self.start, cut)
+        p, q = np.asarray(self.start, float), np.asarray(self.end, float)
+        t = (bound - p[axis]) / (q[axis] - p[axis])
+        cut = [0.0, 0.0]
+        cut[axis], cut[1 - axis] = bound, float(p[1 - axis] + t * (q[1 - axis] - p[1 - axis]))
+        return Segment(tuple(cut), self.end) if b > a else Segment(self.start, tuple(cut))
 
     def crosses(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Whether the bonds ``p -> q`` cross this segment (ends of the segment included).

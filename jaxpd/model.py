@@ -22,8 +22,9 @@ from jaxpd.checks import require
 from jaxpd.materials import Material, critical_stretch, fracture_energy
 
 #: Region ids per node (written to the output, drawn by the plots): paper §4's Ω1 (PD),
-#: Ω3 (XFE) and the two kinds of node of the coupling elements Ω2.
-REGIONS = {"pd": 0, "xfe": 1, "coupling_pd": 2, "coupling_xfe": 3}
+#: Ω3 (XFE) and the two kinds of node of the coupling elements Ω2; lattice nodes outside the body
+#: (a hole) are "outside".
+REGIONS = {"pd": 0, "xfe": 1, "coupling_pd": 2, "coupling_xfe": 3, "outside": -1}
 
 
 def tree_apply(fn, *trees):
@@ -37,6 +38,14 @@ def safe_inverse(mass: jnp.ndarray) -> jnp.ndarray:
     return jnp.where(positive, 1 / jnp.where(positive, mass, 1), 0)
 
 
+def scale_loads(model, factor):
+    """``model`` with its external loads, the step ``load`` and the schedule's forces, times ``factor``."""
+    model = eqx.tree_at(lambda m: m.load, model, jax.tree.map(lambda f: f * factor, model.load))
+    if model.schedule is None:
+        return model
+    return eqx.tree_at(lambda m: m.schedule, model, model.schedule.scaled(factor))
+
+
 class AbstractModel(eqx.Module):
     """The declared contract of a discretised plate (every concrete model is final).
 
@@ -45,12 +54,15 @@ class AbstractModel(eqx.Module):
     - ``material``: the :class:`~jaxpd.materials.Material` (arrays).
     - ``mass`` (kg), ``load`` (N, constant from t = 0, a step load), ``free`` (1 free, 0 for a
       prescribed velocity), ``velocity`` (m/s, the prescribed values): pytrees like the dofs.
+    - ``schedule``: the loads and velocities that vary in time (:class:`~jaxpd.schedule.Schedule`),
+      or None (every load a step): :meth:`external_force` and :meth:`prescribed_velocity` add them.
 
     **Dynamics** (traced; jit, vmap and differentiate through them)
 
     - :meth:`internal_force`: the restoring force −K d (N) with bonds broken first, and the new history.
     - :meth:`stiffness`: K d (N), the linear action with the bond state held fixed.
-    - :meth:`damage`, :meth:`n_broken`, :meth:`grid_displacement`, :meth:`overflow`.
+    - :meth:`damage`, :meth:`n_broken`, :meth:`grid_displacement` (also of velocities: it is
+      linear), :meth:`overflow`; :meth:`pd_window` gives the bonds to list them (:mod:`jaxpd.pd.table`).
     - :meth:`with_parameters`: the same model at another E, s_c, G_c or load scale;
       :meth:`parameters` reads them; :meth:`with_breaking_rule` swaps the bond-breaking rule.
 
@@ -62,6 +74,8 @@ class AbstractModel(eqx.Module):
     load: eqx.AbstractVar[object]
     free: eqx.AbstractVar[object]
     velocity: eqx.AbstractVar[object]
+    # every model also has a ``schedule`` field (default None); it is not an AbstractVar, whose
+    # place in the field order would put a defaulted field before the models' own fields
 
     @property
     def dtype(self):
@@ -72,6 +86,21 @@ class AbstractModel(eqx.Module):
     def inverse_mass(self):
         """1/m per dof (1/kg), 0 for massless dofs."""
         return tree_apply(safe_inverse, self.mass)
+
+    def external_force(self, t):
+        """The external nodal force at time ``t`` (s): ``load`` plus the schedule's (N)."""
+        timed = None if self.schedule is None else self.schedule.force(t)
+        return self.load if timed is None else tree_apply(jnp.add, self.load, timed)
+
+    def prescribed_velocity(self, t):
+        """The velocity of the prescribed dofs at ``t`` (m/s; 0 on free dofs)."""
+        timed = None if self.schedule is None else self.schedule.velocity(t)
+        return self.velocity if timed is None else tree_apply(jnp.add, self.velocity, timed)
+
+    @property
+    def timed_velocity(self) -> bool:
+        """Whether a prescribed velocity varies in time (then the schemes impose it on its dofs each step)."""
+        return self.schedule is not None and self.schedule.velocities is not None
 
     @abc.abstractmethod
     def internal_force(self, dofs, history):
@@ -92,7 +121,15 @@ class AbstractModel(eqx.Module):
 
     @abc.abstractmethod
     def grid_displacement(self, dofs) -> jnp.ndarray:
-        """Nodal displacement ``(2, ny, nx)`` (m) of the dofs."""
+        """Nodal displacement ``(2, ny, nx)`` (m) of the dofs (a linear map: of velocity dofs, the
+        nodal velocity in m/s)."""
+
+    def grid_dofs(self, grid):
+        """The dof pytree whose nodal dofs are ``grid`` ``(..., 2, ny, nx)`` and any other dofs 0
+        (leading axes kept): how grid patterns such as timed loads enter the model."""
+        require(not isinstance(self.mass, (tuple, list)), f"{type(self).__name__} must define grid_dofs: its "
+                "dofs are not one grid")
+        return grid
 
     @abc.abstractmethod
     def with_parameters(self, *, E=None, s_c=None, G_c=None, load_scale=None) -> "AbstractModel":
@@ -110,6 +147,11 @@ class AbstractModel(eqx.Module):
         """``(model, history)``: the model with bond-breaking ``rule`` (:mod:`jaxpd.pd.breaking`) and
         ``history`` converted to it (bonds intact in ``history`` start intact)."""
         raise ValueError(f"{type(self).__name__} has no bonds to break")
+
+    def pd_window(self):
+        """``(force, (row, column))``: the :class:`~jaxpd.pd.PDForce` of the model's bonds and the
+        lattice node where its window starts (its history is the model's); None without bonds."""
+        return None
 
     def overflow(self) -> jnp.ndarray:
         """Whether a fixed-capacity table of the model was too small (entries were dropped)."""

@@ -34,6 +34,25 @@ def test_no_growth_before_first_wave_reaches_tip():
     assert result.n_broken[-1] > result.n_broken[0]  # the count is live: the crack starts by 12 µs
 
 
+def test_loaded_rows_tear_off_without_the_no_fail_zone():
+    """Why the glass cases (and the README's own-plate example) keep bonds within δ of the loaded
+    edges unbreakable: the traction acts on the outermost row, which breaks away first without it."""
+    lattice = jaxpd.Lattice.rectangle(length=0.1, height=0.04, dx=1e-3, thickness=1e-3)
+    notch = jaxpd.Segment((0.0, 0.02), (0.05, 0.02))
+    load = jaxpd.traction_load(lattice, "top", 12e6) + jaxpd.traction_load(lattice, "bottom", 12e6)
+    edge_damage = {}
+    for zone in (True, False):
+        no_fail = lattice.near_edges(4e-3, ("bottom", "top")) if zone else None
+        model, bonds = jaxpd.build_model(lattice, jaxpd.duran50(), horizon=4e-3, cracks=(notch,), load=load,
+                                         no_fail=no_fail)
+        sim = jaxpd.make_simulation("p", model, bonds, lattice=lattice, dt=25e-9, t_end=4e-6, dump_interval=1e-6,
+                                    cracks=(notch,))
+        damage = jaxpd.run(sim, progress=False, keep_fields=False).damage[-1]
+        edge_damage[zone] = max(damage[0].max(), damage[-1].max())
+    assert edge_damage[True] == 0.0
+    assert edge_damage[False] > 0.35  # the loaded rows have torn off by 4 µs, before the notch grows
+
+
 def test_branching_float64_is_mirror_symmetric_and_matches_float32():
     r64 = _run("branching", 1, "float64")
     r32 = _run("branching", 1)

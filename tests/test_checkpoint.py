@@ -15,7 +15,7 @@ from runs import cli
 import jaxpd
 from jaxpd.run import runner
 from jaxpd.io.hdf5 import read_checkpoint
-from jaxpd.cases import resume
+from jaxpd.problem import resume
 
 # Branching case 1, float64: 800 steps, 21 dumps, a few seconds of stepping after the 5th dump.
 RUN = ["branching", "--case", "1", "--dtype", "float64", "--t-end", "20e-6", "--dump-interval", "1e-6"]

@@ -32,7 +32,7 @@ def test_run_and_info_json(tmp_path, capsys):
 @pytest.mark.parametrize(
     "args, words",
     [
-        (["run", "nocase"], "invalid choice"),
+        (["run", "nocase"], "CASE must be one of 'branching'"),
         (["run", "branching", "--case", "7"], "invalid choice"),
         (["run", "branching", "--bogus"], "unrecognized arguments"),
         (["run", "branching", "--dx", "0"], "dx must be > 0"),

@@ -34,9 +34,13 @@ def test_node_counts_match_paper_table3(case, pd_nodes, xfe_nodes, cut):
     assert model.enrichment.capacity == 2 * (n_cut + 1)  # 2 rows per cut-element column + 2
     assert not bool(model.enrichment.overflow)
     region = model.region()
-    m = 4
-    assert np.all(region[:, model.n_xfe - 1] == REGIONS["coupling_xfe"])
-    assert np.all(region[:, model.n_xfe : model.n_xfe + m] == REGIONS["coupling_pd"])
+    m, n_xfe = 4, xfe_nodes // sim.lattice.ny  # XFE nodes at x < 46 mm: whole columns
+    assert np.all(region[:, : n_xfe - 1] == REGIONS["xfe"])
+    assert np.all(region[:, n_xfe - 1] == REGIONS["coupling_xfe"])
+    assert np.all(region[:, n_xfe : n_xfe + m] == REGIONS["coupling_pd"])
+    assert np.all(region[:, n_xfe + m :] == REGIONS["pd"])
+    assert model.pd_box == (0, sim.lattice.ny, n_xfe - m, sim.lattice.nx)  # the PD window: PD nodes + δ
+    assert model.xfe_box == (0, sim.lattice.ny, 0, n_xfe + 1)
 
 
 @pytest.mark.slow
@@ -60,9 +64,9 @@ def test_uniform_strain_gives_no_ghost_forces(strain, x64):
     exx, eyy, gxy = strain
     x, y = lattice.coordinates()
     u = np.stack([exx * x + gxy * y, eyy * y])
-    dofs = (*model.split(jnp.asarray(u)), jnp.zeros((model.enrichment.capacity, 2)))
+    dofs = model.grid_dofs(jnp.asarray(u))
     forces, _ = model.internal_force(dofs, history)
-    f = np.asarray(model.grid_displacement(forces[:2]))
+    f = np.asarray(model.grid_displacement(forces))
     inner = lattice.box(4 * DX + 1e-9, lattice.length - 4 * DX - 1e-9, 4 * DX + 1e-9, lattice.height - 4 * DX - 1e-9)
     scale = float(jnp.max(model.pd.bonds.stiffness)) * max(map(abs, strain)) * 48  # sum of bond forces (N)
     assert np.max(np.abs(f[:, inner])) < 1e-12 * scale
@@ -88,13 +92,13 @@ def test_pulse_crosses_from_xfe_into_pd_with_small_reflection(x64):
     g = 1e-6 * np.exp(-(((x - x0) / width) ** 2))
     u0 = np.stack([g, 0 * g])
     v0 = np.stack([2 * c * (x - x0) / width**2 * g, 0 * g])
-    state = jaxpd.initial_state(model, history, (*model.split(jnp.asarray(u0)), jnp.zeros((model.enrichment.capacity, 2))))
-    state = eqx.tree_at(lambda s: s.v, state, (*model.split(jnp.asarray(v0)), state.v[2]))
+    state = jaxpd.initial_state(model, history, model.grid_dofs(jnp.asarray(u0)))
+    state = eqx.tree_at(lambda s: s.v, state, (jnp.asarray(v0, state.v[0].dtype), state.v[1]))
     dt = 25e-9
-    mass = np.asarray(model.grid_displacement(model.mass[:2]))
+    mass = np.asarray(model.grid_displacement(model.mass))
 
     def kinetic(s, where):
-        v = np.asarray(model.grid_displacement(s.v[:2]))
+        v = np.asarray(model.grid_displacement(s.v))
         return 0.5 * float(np.sum((mass * v**2)[:, where]))
 
     xfe = x < interface - 20 * DX  # away from the interface
@@ -102,7 +106,7 @@ def test_pulse_crosses_from_xfe_into_pd_with_small_reflection(x64):
     amp_incident = np.max(np.abs(u0[0, ny // 2]))
     n = int(round((interface - x0 + 45 * DX) / (c * dt)))  # the pulse is well past the interface
     state = advance(model, state, dt, n)
-    u = np.asarray(model.grid_displacement(state.u[:2]))[0, ny // 2]
+    u = np.asarray(model.grid_displacement(state.u))[0, ny // 2]
     amp_reflected = np.max(np.abs(u[xfe[0]]))
     e_reflected = 2 * kinetic(state, xfe)
     assert amp_reflected / amp_incident < 0.03

@@ -12,7 +12,7 @@ class Leapfrog(jaxpd.AbstractScheme):  # velocity Verlet, the same as central di
     def step(self, model, state, dt):
         v_half = jax.tree.map(lambda v, a: v + 0.5 * dt * a, state.v, state.a)
         u = jax.tree.map(lambda u, v: u + dt * v, state.u, v_half)
-        a, bonds = jaxpd.solve.state.acceleration(model, u, state.bonds)
+        a, bonds = jaxpd.solve.state.acceleration(model, u, state.bonds, state.t + dt)
         v = jax.tree.map(lambda v, a: v + 0.5 * dt * a, v_half, a)
         result, failed = jaxpd.solve.results.first_failure(
             state.result, state.failed_step, jaxpd.solve.state.step_outcome(model, u, v), state.step + 1)

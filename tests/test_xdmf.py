@@ -30,22 +30,23 @@ def _check(xdmf, h5):
         for k, (_, fields, _) in enumerate(steps):
             np.testing.assert_array_equal(fields["damage"], d["damage"][k].ravel())
             np.testing.assert_array_equal(fields["region"], f["nodes/region"][()])
-            if "displacement" in d:
-                ux, uy = d["displacement"][k].reshape(2, -1)
-                np.testing.assert_array_equal(fields["displacement"], np.stack([ux, uy, 0 * ux], axis=1))
-            else:
-                assert "displacement" not in fields
+            for name in ("displacement", "velocity"):
+                if name in d:
+                    ux, uy = d[name][k].reshape(2, -1)
+                    np.testing.assert_array_equal(fields[name], np.stack([ux, uy, 0 * ux], axis=1))
+                else:
+                    assert name not in fields
     return steps
 
 
 def test_run_round_trip(tmp_path):
     out = tmp_path / "run.h5"
-    jaxpd.run(jaxpd.branching(1, t_end=4e-6), out, save_displacement=True, progress=False)
+    jaxpd.run(jaxpd.branching(1, t_end=4e-6), out, save_fields=True, progress=False)
     xdmf = write_xdmf(out)
     assert xdmf == tmp_path / "run.xdmf" and '"HDF">run.xdmf.h5:/' in xdmf.read_text()
     steps = _check(xdmf, out)
     np.testing.assert_allclose([t for t, _, _ in steps], [0.0, 2e-6, 4e-6], rtol=1e-12)
-    assert np.abs(steps[-1][1]["displacement"]).max() > 0
+    assert np.abs(steps[-1][1]["displacement"]).max() > 0 and np.abs(steps[-1][1]["velocity"]).max() > 0
     assert jaxpd.read(out).damage.shape == (3, 40, 100)  # the reader ignores /xdmf
 
 

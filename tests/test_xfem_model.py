@@ -34,7 +34,7 @@ def test_paper_step_runs_stably_and_crack_opens(cut_plate, tmp_path):
     mat, lattice, model, history = cut_plate
     sim = jaxpd.make_simulation("xfem_strip", model, history, lattice=lattice, dt=25e-9, t_end=10e-6,
                                 dump_interval=2e-6)
-    result = jaxpd.run(sim, tmp_path / "x.h5", save_displacement=True, progress=False)
+    result = jaxpd.run(sim, tmp_path / "x.h5", save_fields=True, progress=False)
     uy = np.asarray(result.state.u[0][1])
     assert np.all(np.isfinite(uy))
     opening = uy[lattice.ny // 2] - uy[lattice.ny // 2 - 1]  # across the crack, the two node rows beside it

@@ -1,22 +1,24 @@
 """The paper's examples as built-in cases, shared by the CLI, tests, scripts and notebooks.
 
-Each case function records its own call (``Simulation.recipe``: the case name and the exact
-keyword options), so that a run file can be rebuilt and resumed from it (:mod:`jaxpd.cases.recipes`).
+Each case function checks its own options, writes the case as a :class:`~jaxpd.problem.Problem`
+and discretises it; the run file stores the problem, from which the run can be rebuilt and resumed
+(:func:`jaxpd.resume`), and ``jaxpd run CASE --write-problem FILE.toml`` writes it as an
+editable file.
 """
 
 from __future__ import annotations
 
 import math
 
-import jax.numpy as jnp
 import numpy as np
 
+from jaxpd.cases.references import references
 from jaxpd.checks import require, require_choice, require_finite, require_memory, require_positive
-from jaxpd.coupling import build_coupled_model
 from jaxpd.geometry import Lattice, Segment
 from jaxpd.materials import PRESETS, Material
-from jaxpd.pd import build_model, traction_load
-from jaxpd.run import Simulation, make_simulation
+from jaxpd.problem import Problem, discretise
+from jaxpd.problem.spec import MATERIAL_FIELDS
+from jaxpd.run import Simulation
 from jaxpd.run.simulation import check_times
 
 #: Paper cases of the branching plate: case -> horizon δ (m); Δx = δ / 4.
@@ -30,6 +32,8 @@ KW_INTERFACE_X = 43e-3
 #: device) and per node (dof fields, dumps kept for the summary, temporaries). A lower bound: it
 #: refuses only builds that cannot fit.
 BYTES_PER_BOND_SLOT, BYTES_PER_NODE = 4, 200
+#: The paper's loads: edge tractions of the glass plates (Pa), impact speed of Kalthoff–Winkler (m/s).
+PAPER_LOADS = {"branching": 12e6, "crack_speed": 14e6, "kalthoff_winkler": 16.5}
 
 
 def _require_memory(lattice: Lattice, horizon: float) -> None:
@@ -68,13 +72,29 @@ def _require_tips_in_pd(lattice: Lattice, interface_x: float, cracks) -> None:
                 "(--model pd)")
 
 
-def _build(model, lattice, material, horizon, interface_x, dtype, **kwargs):
-    """A pure-PD or a coupled model of ``lattice`` (see :func:`build_model`, :func:`build_coupled_model`)."""
+def _model(model: str, lattice: Lattice, interface_x: float, cracks) -> dict:
+    """The problem's ``model`` table: pure PD, or coupled with PD at x >= ``interface_x`` (m)."""
     require_choice("model", model, MODELS)
     if model == "pd":
-        return build_model(lattice, material, horizon, dtype=jnp.dtype(dtype), **kwargs)
-    _require_tips_in_pd(lattice, interface_x, kwargs.get("cracks", ()))
-    return build_coupled_model(lattice, material, horizon, interface_x, dtype=jnp.dtype(dtype), **kwargs)
+        return {"kind": "pd"}
+    _require_tips_in_pd(lattice, interface_x, cracks)
+    return {"kind": "coupled", "pd_region": {"rectangle": [interface_x, 0.0, lattice.length, lattice.height]}}
+
+
+def _material_spec(material: Material, name: str, s_c) -> dict:
+    """The problem's ``material`` table: the preset ``name`` with the fields that differ from it, or all fields."""
+    fields = {k: float(getattr(material, k)) for k in MATERIAL_FIELDS}
+    if name in PRESETS:
+        base = PRESETS[name]()
+        spec = {"preset": name, **{k: v for k, v in fields.items() if v != float(getattr(base, k))}}
+    else:
+        spec = fields
+    return spec if s_c is None else {**spec, "s_c": float(s_c)}
+
+
+def _time(dt, t_end, dump_interval, scheme, allow_unstable) -> dict:
+    return dict(dt=float(dt), t_end=float(t_end), dump_interval=float(dump_interval), scheme=scheme,
+                allow_unstable=bool(allow_unstable))
 
 
 def _material(default: str, material, G_c) -> tuple[Material, str]:
@@ -92,20 +112,21 @@ def _material(default: str, material, G_c) -> tuple[Material, str]:
     return (material if G_c is None else material.replace(G_c=float(G_c))), name
 
 
-def _recipe(case: str, options: dict) -> dict:
-    """The JSON-ready call of case function ``case`` with keyword ``options`` (a Material as a dict)."""
-    options = dict(options)
-    m = options.get("material")
-    if isinstance(m, Material):
-        options["material"] = {k: float(getattr(m, k)) for k in ("E", "nu", "rho", "G_c", "thickness")}
-    return dict(case=case, options=options)
+def _references(case: str, material: Material, options: dict) -> dict:
+    """:func:`~jaxpd.cases.references.references` of ``case``: published numbers only at the paper's
+    material, load and fracture parameters (the case's defaults)."""
+    paper = (options["material"] is None and options["G_c"] is None and options["s_c"] is None
+             and options["load"] == PAPER_LOADS[case])
+    return references(case, material, paper_configuration=paper)
 
 
 def _plate(default_material, name, options, *, case, dx, horizon, load, t_end, dt, dump_interval, dtype, model,
            partial_volume, allow_unstable, scheme, G_c, s_c, material, notch_length=50e-3):
-    """The Ha–Bobaru plate: 100 × 40 × 1 mm, notch (0, 20)–(50, 20) mm, traction on top and bottom.
+    """The Ha–Bobaru plate: 100 × 40 × 1 mm, notch (0, 20)–(50, 20) mm, traction on top and bottom,
+    and no bond with an end within δ of those edges breaks (the no-fail zone of REFERENCE §2: the
+    traction acts on the outermost node row, which would tear off first without it).
 
-    ``options``: the public case function's own keyword arguments (its recipe)."""
+    ``options``: the public case function's own keyword arguments (for its references)."""
     require_choice("case", case, tuple(HORIZONS))
     check_times(dt, t_end, dump_interval)
     require_finite("load", load, "Pa")
@@ -116,24 +137,31 @@ def _plate(default_material, name, options, *, case, dx, horizon, load, t_end, d
     lattice = _lattice(100e-3, 40e-3, dx, horizon, material.thickness)
     dx, horizon = lattice.dx, float(horizon)
     notch = Segment((0.0, 20e-3), (notch_length, 20e-3))
-    load_field = traction_load(lattice, "top", load) + traction_load(lattice, "bottom", load)
-    built, history = _build(
-        model, lattice, material, horizon, PLATE_INTERFACE_X, dtype, cracks=(notch,),
-        no_fail=lattice.near_edges(horizon, ("bottom", "top")), load=load_field, partial_volume=partial_volume, s_c=s_c,
-    )
-    config = dict(case=name, paper_case=case, model=model, material=material_name, dx_m=dx, horizon_m=horizon,
-                  load_pa=load, partial_volume=partial_volume, G_c_j_m2=float(material.G_c), s_c=s_c,
-                  notch=[list(notch.start), list(notch.end)],
-                  plate_m=[lattice.length, lattice.height], thickness_m=lattice.thickness)
-    return make_simulation(name, built, history, lattice=lattice, dt=dt, t_end=t_end, dump_interval=dump_interval,
-                           cracks=(notch,), config=config, allow_unstable=allow_unstable, scheme=scheme,
-                           recipe=_recipe(name, options))
+    require_choice("scheme", scheme, ("explicit", "implicit"))
+    problem = Problem.from_dict(dict(
+        name=name,
+        body=[{"add": {"rectangle": [0.0, 0.0, lattice.length, lattice.height]}}],
+        material=_material_spec(material, material_name, s_c),
+        discretisation=dict(dx=dx, horizon=horizon, partial_volume=partial_volume),
+        time=_time(dt, t_end, dump_interval, scheme, allow_unstable),
+        cracks=[{"points": [list(notch.start), list(notch.end)]}],
+        sets={"top": {"edge": "top"}, "bottom": {"edge": "bottom"},
+              "grips": {"near_edges": {"sides": ["bottom", "top"], "distance": horizon}}},
+        loads=[{"kind": "traction", "set": side, "value": float(load)} for side in ("top", "bottom")],
+        no_fail=["grips"],
+        model=dict(_model(model, lattice, PLATE_INTERFACE_X, (notch,)), dtype=str(dtype)),
+        references=_references(name, material, options),
+    ))
+    config = dict(paper_case=case, material=material_name, load_pa=load, partial_volume=partial_volume,
+                  G_c_j_m2=float(material.G_c), s_c=s_c, notch=[list(notch.start), list(notch.end)])
+    return discretise(problem, config=config)
 
 
 def branching(case: int = 1, *, dx=None, horizon=None, load=12e6, t_end=46e-6, dt=25e-9, dump_interval=2e-6,
               dtype="float32", model="pd", partial_volume="full", allow_unstable=False,
               scheme="explicit", G_c=None, s_c=None, material=None) -> Simulation:
-    """Duran 50 branching plate (paper §6.1.1): 12 MPa step traction, 46 µs, Δt = 25 ns.
+    """Duran 50 branching plate (paper §6.1.1): 12 MPa step traction, 46 µs, Δt = 25 ns; bonds
+    within δ of the loaded top and bottom edges never break (no-fail zone).
 
     ``case`` 1/2/3 gives δ = 4/2/1 mm with Δx = δ/4; ``dx`` and ``horizon`` (m) override them.
     ``load`` (Pa), ``t_end``, ``dt``, ``dump_interval`` (s); ``material``: a preset name
@@ -172,7 +200,8 @@ def kalthoff_winkler(case: int = 1, *, dx=0.5e-3, horizon=2e-3, load=16.5, t_end
     """Kalthoff–Winkler impact test (paper §6.2; REFERENCE.md §3): the full 100 × 200 mm specimen.
 
     Maraging steel, two 50 mm notches from the left edge at y = 75 and 125 mm; the first node
-    column between the notches moves at ``load`` = V0 (m/s) along +x from t = 0 (u_y free).
+    column between the notches moves at ``load`` = V0 (m/s) along +x from t = 0 (u_y free); no
+    no-fail zone.
     δ = 2 mm, Δx = 0.5 mm, Δt = 50 ns, 80 µs, dumps every 2.5 µs; coupled: XFE nodes at x < 43 mm.
     ``case`` is accepted for a uniform interface and must be 1; ``material``, ``G_c``, ``s_c`` as
     :func:`branching`.
@@ -185,25 +214,20 @@ def kalthoff_winkler(case: int = 1, *, dx=0.5e-3, horizon=2e-3, load=16.5, t_end
     lattice = _lattice(100e-3, 200e-3, dx, horizon, material.thickness)
     dx, horizon = lattice.dx, float(horizon)
     notches = (Segment((0.0, 75e-3), (50e-3, 75e-3)), Segment((0.0, 125e-3), (50e-3, 125e-3)))
-    _, y = lattice.coordinates()
-    mask = np.zeros((2,) + lattice.shape, bool)
-    mask[0] = lattice.edge("left") & (y > 75e-3) & (y < 125e-3)
-    built, history = _build(model, lattice, material, horizon, KW_INTERFACE_X, dtype, cracks=notches,
-                            velocity_bc=(mask, np.where(mask, load, 0.0)), partial_volume=partial_volume, s_c=s_c)
-    config = dict(case="kalthoff_winkler", paper_case=case, model=model, material=material_name, dx_m=dx,
-                  horizon_m=horizon, impact_velocity_m_s=load, partial_volume=partial_volume,
-                  G_c_j_m2=float(material.G_c), s_c=s_c,
-                  notches=[[list(n.start), list(n.end)] for n in notches], plate_m=[lattice.length, lattice.height],
-                  thickness_m=lattice.thickness)
-    return make_simulation("kalthoff_winkler", built, history, lattice=lattice, dt=dt, t_end=t_end,
-                           dump_interval=dump_interval, cracks=notches, config=config, allow_unstable=allow_unstable,
-                           scheme=scheme, recipe=_recipe("kalthoff_winkler", options))
-
-
-CASES = {"branching": branching, "crack_speed": crack_speed, "kalthoff_winkler": kalthoff_winkler}
-
-
-def get_case(name: str, **options) -> Simulation:
-    """Build the built-in case ``name`` (one of :data:`CASES`) with keyword ``options``."""
-    require_choice("case name", name, tuple(CASES))
-    return CASES[name](**options)
+    require_choice("scheme", scheme, ("explicit", "implicit"))
+    problem = Problem.from_dict(dict(
+        name="kalthoff_winkler",
+        body=[{"add": {"rectangle": [0.0, 0.0, lattice.length, lattice.height]}}],
+        material=_material_spec(material, material_name, s_c),
+        discretisation=dict(dx=dx, horizon=horizon, partial_volume=partial_volume),
+        time=_time(dt, t_end, dump_interval, scheme, allow_unstable),
+        cracks=[{"points": [list(n.start), list(n.end)]} for n in notches],
+        # the first node column strictly between the notches
+        sets={"impact": {"box": [0.0, 75e-3 + 1e-3 * dx, dx, 125e-3 - 1e-3 * dx]}},
+        loads=[{"kind": "velocity", "set": "impact", "value": [float(load), "free"]}],
+        model=dict(_model(model, lattice, KW_INTERFACE_X, notches), dtype=str(dtype)),
+        references=_references("kalthoff_winkler", material, options),
+    ))
+    config = dict(paper_case=case, material=material_name, impact_velocity_m_s=load, partial_volume=partial_volume,
+                  G_c_j_m2=float(material.G_c), s_c=s_c)
+    return discretise(problem, config=config)

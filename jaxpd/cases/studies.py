@@ -12,7 +12,8 @@ import dataclasses
 import inspect
 from typing import Sequence
 
-from jaxpd.cases.plates import CASES, HORIZONS, get_case
+from jaxpd.cases.plates import HORIZONS
+from jaxpd.cases.registry import CASES, get_case
 from jaxpd.checks import require, require_choice
 from jaxpd.materials import Material
 from jaxpd.run import Simulation

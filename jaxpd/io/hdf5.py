@@ -11,8 +11,13 @@ Layout::
     /dumps/time          (n_dumps,) float64 (s)
     /dumps/step          (n_dumps,) int64
     /dumps/n_broken      (n_dumps,) int64 broken bonds
-    /dumps/damage        (n_dumps, ny, nx) float32
-    /dumps/displacement  (n_dumps, 2, ny, nx), optional (m)
+    /dumps/damage        (n_dumps, ny, nx) float32 in every run, float64 ones too (φ in [0, 1]: 7
+                         digits; the exact state of a bond is /dumps/bond_intact)
+    /dumps/displacement  (n_dumps, 2, ny, nx) nodal displacement (m), in the run's dtype  } with
+    /dumps/velocity      (n_dumps, 2, ny, nx) nodal velocity (m/s), in the run's dtype    } save_fields
+    /dumps/bond_intact   (n_dumps, n_bonds) bool, intact flags in /bonds order (gzip)     } (models
+    /bonds/pairs         (n_bonds, 2) int64 node indices of the two ends (as /nodes)      }  with PD
+    /bonds/precracked    (n_bonds,) bool, broken at t = 0; /bonds/breakable: may break    }  bonds)
     /checkpoint          attrs: every (dumps between checkpoints), paths (JSON: the key path of each
                          State leaf, ``jax.tree_util.keystr``), only when checkpointing is on
     /checkpoint/slot0, /checkpoint/slot1
@@ -59,25 +64,30 @@ from jaxpd._version import __version__
 from jaxpd.checks import require, require_shape
 from jaxpd.geometry import Lattice, Segment
 from jaxpd.io.output import being_written, create_hdf5
+from jaxpd.pd.table import BondTable
 
 FORMAT = "jaxpd"
 #: Format attribute of a sweep file (:mod:`jaxpd.io.sweep_file`).
 SWEEP_FORMAT = "jaxpd-sweep"
 #: Precision of the dumped damage fields (φ in [0, 1]).
 DAMAGE_DTYPE = np.float32
-_DUMPS = ("time", "step", "n_broken", "damage", "displacement")
-#: What a run group must hold (the optional displacement aside).
+#: The per-dump fields written with ``save_fields`` (see the module docstring).
+FIELDS = ("displacement", "velocity", "bond_intact")
+_DUMPS = ("time", "step", "n_broken", "damage") + FIELDS
+#: What a run group must hold (the optional fields aside).
 _LAYOUT = ("lattice", "nodes/region", "dumps/time", "dumps/step", "dumps/n_broken", "dumps/damage")
 _LATTICE_ATTRS = ("nx", "ny", "dx", "thickness", "origin")
 #: Tries of a read that fails as one that catches a writer mid-flush does, and the pause between them (s).
 READ_ATTEMPTS, READ_PAUSE = 3, 0.1
 
 
-def create_run(g: h5py.Group, lattice: Lattice, *, case: str, config: dict, region=None,
-                displacement=False) -> None:
+def create_run(g: h5py.Group, lattice: Lattice, *, case: str, config: dict, region=None, fields=None,
+               bonds: BondTable | None = None) -> None:
     """Write the layout of one run (see the module docstring) into the group ``g``.
 
-    ``region``: ``(ny, nx)`` region ids (default all PD).
+    ``region``: ``(ny, nx)`` region ids (default all PD). ``fields``: the dtype of the per-dump
+    displacement and velocity (None: not saved); ``bonds``: with ``fields``, the model's bonds,
+    whose intact flags are saved too.
     """
     if region is not None:
         require_shape("region", region, lattice.shape)
@@ -94,18 +104,24 @@ def create_run(g: h5py.Group, lattice: Lattice, *, case: str, config: dict, regi
     for name, dtype in (("time", "f8"), ("step", "i8"), ("n_broken", "i8")):
         d.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype)
     d.create_dataset("damage", shape=(0, ny, nx), maxshape=(None, ny, nx), dtype=DAMAGE_DTYPE, chunks=(1, ny, nx))
-    if displacement:
-        d.create_dataset("displacement", shape=(0, 2, ny, nx), maxshape=(None, 2, ny, nx), dtype="f8",
+    if fields is None:
+        return
+    for name in ("displacement", "velocity"):
+        d.create_dataset(name, shape=(0, 2, ny, nx), maxshape=(None, 2, ny, nx), dtype=np.dtype(fields),
                          chunks=(1, 2, ny, nx))
+    if bonds is not None:
+        g["bonds/pairs"], g["bonds/precracked"], g["bonds/breakable"] = bonds.pairs, bonds.precracked, bonds.breakable
+        d.create_dataset("bond_intact", shape=(0, bonds.n_bonds), maxshape=(None, bonds.n_bonds), dtype=bool,
+                         chunks=(1, max(1, bonds.n_bonds)), compression="gzip")
 
 
-def append_dump(g: h5py.Group, time: float, step: int, n_broken: int, damage: np.ndarray, displacement=None) -> None:
-    """Append one dump to the run in group ``g`` (not flushed); ``damage``: ``(ny, nx)``."""
+def append_dump(g: h5py.Group, time: float, step: int, n_broken: int, damage: np.ndarray, **fields) -> None:
+    """Append one dump to the run in group ``g`` (not flushed); ``damage``: ``(ny, nx)``;
+    ``fields``: the arrays of :data:`FIELDS` the run saves (all of them are required then)."""
     d = g["dumps"]
     require_shape("damage", damage, d["damage"].shape[1:])
     values = {"time": time, "step": step, "n_broken": n_broken, "damage": damage}
-    if "displacement" in d:
-        values["displacement"] = displacement
+    values.update({name: fields[name] for name in FIELDS if name in d})
     for name, value in values.items():
         ds = d[name]
         ds.resize(ds.shape[0] + 1, axis=0)
@@ -125,16 +141,16 @@ class DumpWriter:
     it open (:func:`jaxpd.io.output.create_hdf5`): ValueError.
     """
 
-    def __init__(self, path, lattice: Lattice, *, case: str, config: dict, region=None, displacement=False,
-                 overwrite=False):
+    def __init__(self, path, lattice: Lattice, *, case: str, config: dict, region=None, fields=None,
+                 bonds: BondTable | None = None, overwrite=False):
         self.path = str(path)
         self.file = create_hdf5(path, overwrite=overwrite)
-        create_run(self.file, lattice, case=case, config=config, region=region, displacement=displacement)
+        create_run(self.file, lattice, case=case, config=config, region=region, fields=fields, bonds=bonds)
         self.file.flush()
 
-    def append(self, time: float, step: int, n_broken: int, damage: np.ndarray, displacement=None) -> None:
-        """Append one dump and flush it."""
-        append_dump(self.file, time, step, n_broken, damage, displacement)
+    def append(self, time: float, step: int, n_broken: int, damage: np.ndarray, **fields) -> None:
+        """Append one dump (:func:`append_dump`) and flush it."""
+        append_dump(self.file, time, step, n_broken, damage, **fields)
         self.file.flush()
 
     @classmethod
@@ -198,7 +214,13 @@ class DumpWriter:
 
 @dataclasses.dataclass
 class RunData:
-    """The contents of a jaxpd HDF5 file (see :func:`read`)."""
+    """The contents of a jaxpd HDF5 file (see :func:`read` and the layout in the module docstring).
+
+    ``times`` (s), ``steps``, ``n_broken``: ``(n_dumps,)``; ``damage``: ``(n_dumps, ny, nx)``
+    float32; ``displacement`` (m), ``velocity`` (m/s): ``(n_dumps, 2, ny, nx)``, ``bonds`` (a
+    :class:`~jaxpd.pd.table.BondTable`) and ``bond_intact`` ``(n_dumps, n_bonds)`` bool: None
+    unless the run saved its fields (``save_fields``).
+    """
 
     path: str
     case: str
@@ -212,6 +234,9 @@ class RunData:
     n_broken: np.ndarray
     damage: np.ndarray
     displacement: np.ndarray | None
+    velocity: np.ndarray | None
+    bonds: BondTable | None
+    bond_intact: np.ndarray | None
 
     @property
     def cracks(self) -> tuple[Segment, ...]:
@@ -368,4 +393,13 @@ def read_run(g: h5py.Group, path) -> RunData:
         n_broken=d["n_broken"][:n],
         damage=d["damage"][:n],
         displacement=d["displacement"][:n] if "displacement" in d else None,
+        velocity=d["velocity"][:n] if "velocity" in d else None,
+        bonds=_read_bonds(g, lattice) if "bonds" in g else None,
+        bond_intact=d["bond_intact"][:n] if "bond_intact" in d else None,
     )
+
+
+def _read_bonds(g: h5py.Group, lattice: Lattice) -> BondTable:
+    pairs = g["bonds/pairs"][()]
+    return BondTable(pairs=pairs, points=lattice.points()[pairs], precracked=g["bonds/precracked"][()],
+                     breakable=g["bonds/breakable"][()])

@@ -11,9 +11,10 @@ no copied data) and the quad connectivity; the XDMF file names only that file::
     FILE.xdmf.h5:/region            (n_nodes,) view of /nodes/region
     FILE.xdmf.h5:/damage/K          (n_nodes,) view of /dumps/damage[K] (NaN where the results are unreadable)
     FILE.xdmf.h5:/displacement/K    (n_nodes, 3) view of /dumps/displacement[K]; z = 0 (if dumped)
+    FILE.xdmf.h5:/velocity/K        (n_nodes, 3) view of /dumps/velocity[K]; z = 0 (if dumped)
 
-Each time step is a quad mesh with node attributes ``damage``, ``displacement`` (vector, m, if
-dumped) and ``region`` (:data:`jaxpd.model.REGIONS`); times in s. A reader of the views opens the
+Each time step is a quad mesh with node attributes ``damage``, ``displacement`` (vector, m) and
+``velocity`` (vector, m/s) if the run saved its fields, and ``region`` (:data:`jaxpd.model.REGIONS`); times in s. A reader of the views opens the
 results file itself, with HDF5's file locking unless ``HDF5_USE_FILE_LOCKING=FALSE``: while a
 run still writes the file, set that to view it.
 """
@@ -31,6 +32,8 @@ from jaxpd.io.hdf5 import read_file, require_run_file
 from jaxpd.io.output import check_output, write_replacing
 
 _TYPES = {"f": "Float", "i": "Int", "u": "UInt"}
+#: The per-dump vector fields shown when the run saved them (:data:`jaxpd.io.hdf5.FIELDS`).
+VECTORS = ("displacement", "velocity")
 
 
 def _quads(nx: int, ny: int) -> np.ndarray:
@@ -50,7 +53,7 @@ def _layout(f: h5py.File, path) -> dict:
     """What the views need of the results file ``f``: sizes, dataset shapes and dtypes, dump times."""
     require_run_file(f, path)
     d = f["dumps"]
-    names = [n for n in ("time", "damage", "displacement") if n in d]
+    names = [n for n in ("time", "damage") + VECTORS if n in d]
     n_dumps = min(d[n].shape[0] for n in names)
     return dict(case=str(f.attrs.get("case", "jaxpd")), nx=int(f["lattice"].attrs["nx"]),
                 ny=int(f["lattice"].attrs["ny"]), times=d["time"][:n_dumps],
@@ -80,12 +83,13 @@ def _write_views(path: Path, source: str, layout: dict) -> None:
             damage = h5py.VirtualLayout(shape=(n,), dtype=layout["datasets"]["dumps/damage"][1])
             damage[:] = _source(source, layout, "dumps/damage")[k]
             g.create_virtual_dataset(f"damage/{k}", damage, fillvalue=np.nan)
-            if "dumps/displacement" in layout["datasets"]:
-                src = _source(source, layout, "dumps/displacement")
-                vector = h5py.VirtualLayout(shape=(n, 3), dtype=layout["datasets"]["dumps/displacement"][1])
-                for c in range(2):
-                    vector[:, c] = src[k, c]
-                g.create_virtual_dataset(f"displacement/{k}", vector, fillvalue=0)
+            for name in VECTORS:
+                if f"dumps/{name}" in layout["datasets"]:
+                    src = _source(source, layout, f"dumps/{name}")
+                    vector = h5py.VirtualLayout(shape=(n, 3), dtype=layout["datasets"][f"dumps/{name}"][1])
+                    for c in range(2):
+                        vector[:, c] = src[k, c]
+                    g.create_virtual_dataset(f"{name}/{k}", vector, fillvalue=0)
 
 
 def _item(parent: ET.Element, ref: str, shape, dtype) -> None:
@@ -109,8 +113,8 @@ def _xdmf(layout: dict, ref: str) -> ET.ElementTree:
                             NodesPerElement="4"), f"{ref}:/quads", (n_quads, 4), np.int64)
         _item(ET.SubElement(grid, "Geometry", GeometryType="XYZ"), f"{ref}:/points", (n, 3), shapes["nodes/x"][1])
         fields = [("damage", "Scalar", f"/damage/{k}", (n,), shapes["dumps/damage"][1])]
-        if "dumps/displacement" in shapes:
-            fields.append(("displacement", "Vector", f"/displacement/{k}", (n, 3), shapes["dumps/displacement"][1]))
+        fields += [(name, "Vector", f"/{name}/{k}", (n, 3), shapes[f"dumps/{name}"][1]) for name in VECTORS
+                   if f"dumps/{name}" in shapes]
         fields.append(("region", "Scalar", "/region", (n,), shapes["nodes/region"][1]))
         for name, kind, dataset, shape, dtype in fields:
             _item(ET.SubElement(grid, "Attribute", Name=name, AttributeType=kind, Center="Node"), f"{ref}:{dataset}",

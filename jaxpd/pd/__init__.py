@@ -10,3 +10,6 @@ from jaxpd.pd.force import PDForce as PDForce
 from jaxpd.pd.model import PDModel as PDModel
 from jaxpd.pd.model import build_model as build_model
 from jaxpd.pd.model import traction_load as traction_load
+from jaxpd.pd.table import BondTable as BondTable
+from jaxpd.pd.table import bond_table as bond_table
+from jaxpd.pd.table import intact_flags as intact_flags

@@ -6,13 +6,14 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from jaxpd.checks import require, require_model_inputs, require_positive
+from jaxpd.checks import require, require_model_inputs, require_positive, require_shape
 from jaxpd.geometry import Lattice, Segment
 from jaxpd.materials import Material, critical_stretch, micromodulus
-from jaxpd.model import REGIONS, AbstractModel
+from jaxpd.model import REGIONS, AbstractModel, scale_loads
 from jaxpd.pd.bonds import build_family
 from jaxpd.pd.breaking import BreakingRule, HardBreaking
 from jaxpd.pd.force import PDForce
+from jaxpd.schedule import Schedule
 
 
 class PDModel(AbstractModel):
@@ -26,6 +27,7 @@ class PDModel(AbstractModel):
     - ``load``: constant external nodal force (N), applied from t = 0 (a step load).
     - ``free``: 1 for free dofs, 0 for dofs with a prescribed velocity.
     - ``velocity``: prescribed velocity of the non-free dofs (m/s).
+    - ``schedule``: loads and velocities that vary in time (:mod:`jaxpd.schedule`), or None.
     """
 
     material: Material
@@ -34,6 +36,7 @@ class PDModel(AbstractModel):
     load: jnp.ndarray
     free: jnp.ndarray
     velocity: jnp.ndarray
+    schedule: Schedule | None = None
 
     def internal_force(self, u, history):
         """``(force, history)``: restoring bond forces −K u (N), bonds broken at ``u`` first."""
@@ -55,7 +58,7 @@ class PDModel(AbstractModel):
     def with_parameters(self, *, E=None, s_c=None, G_c=None, load_scale=None) -> "PDModel":
         pd, material = self.pd.with_parameters(self.material, E=E, s_c=s_c, G_c=G_c)
         model = eqx.tree_at(lambda m: (m.pd, m.material), self, (pd, material))
-        return model if load_scale is None else eqx.tree_at(lambda m: m.load, model, model.load * load_scale)
+        return model if load_scale is None else scale_loads(model, load_scale)
 
     def elastic_energy(self, u, history) -> jnp.ndarray:
         """Elastic energy (J)."""
@@ -68,17 +71,21 @@ class PDModel(AbstractModel):
     def parameters(self) -> dict:
         return dict(E=self.material.E, s_c=self.pd.s_c, G_c=self.material.G_c)
 
+    def pd_window(self):
+        return self.pd, (0, 0)
+
     def with_breaking_rule(self, rule, history):
         pd, history = self.pd.with_rule(rule, history)
         return eqx.tree_at(lambda m: m.pd, self, pd), history
 
     def region(self) -> np.ndarray:
-        """All nodes are PD."""
-        return np.full(self.mass.shape[1:], REGIONS["pd"], np.int8)
+        """PD, except lattice nodes without bonds (outside the body: a hole, sweep padding)."""
+        bonded = np.asarray(self.pd.bonds.n_family()) > 0
+        return np.where(bonded, REGIONS["pd"], REGIONS["outside"]).astype(np.int8)
 
     def counts(self) -> dict:
-        ny, nx = self.mass.shape[1:]
-        return dict(n_bonds=int(np.asarray(self.pd.bonds.family).sum()), n_pd_nodes=ny * nx, n_xfe_nodes=0,
+        return dict(n_bonds=int(np.asarray(self.pd.bonds.family).sum()),
+                    n_pd_nodes=int((np.asarray(self.pd.bonds.n_family()) > 0).sum()), n_xfe_nodes=0,
                     n_cut_elements=0)
 
 
@@ -110,6 +117,8 @@ def build_model(
     s_c: float | None = None,
     rule: BreakingRule = HardBreaking(),
     periodic_y: bool = False,
+    exists: np.ndarray | None = None,
+    schedule: Schedule | None = None,
     dtype=jnp.float32,
 ) -> tuple[PDModel, jnp.ndarray]:
     """Build a :class:`PDModel` and its initial bond history.
@@ -127,6 +136,9 @@ def build_model(
     - ``s_c``: critical stretch; default sqrt(4π G_c / (9 E δ)).
     - ``rule``: bond-breaking rule.
     - ``periodic_y``: wrap the lattice around in y (verification strips).
+    - ``exists``: ``(ny, nx)`` bool, the nodes of the body (default all): the others get no bonds
+      and no free dofs (a hole, or the lattice around a non-rectangular body).
+    - ``schedule``: loads and velocities that vary in time (:mod:`jaxpd.schedule`), or None.
     - ``dtype``: ``jnp.float32`` or ``jnp.float64`` (the latter needs ``jax_enable_x64``).
 
     **Returns** ``(model, history0)``.
@@ -147,10 +159,14 @@ def build_model(
     c0 = micromodulus(material, horizon)
     family, intact = build_family(
         lattice, horizon, c0, partial_volume=partial_volume, cracks=cracks, no_fail=no_fail,
-        periodic_y=periodic_y, dtype=dtype,
+        periodic_y=periodic_y, exists=exists, dtype=dtype,
     )
     shape = (2,) + lattice.shape
     mask, vel = velocity_bc if velocity_bc is not None else (np.zeros(shape, bool), np.zeros(shape))
+    if exists is not None:  # nodes outside the body stay at rest
+        require_shape("exists", exists, lattice.shape)
+        mask = np.asarray(mask, bool) | ~np.asarray(exists, bool)[None]
+        vel = np.where(np.asarray(exists, bool)[None], vel, 0.0)
     force = PDForce(bonds=family, s_c=jnp.asarray(critical_stretch(material, horizon), dtype),
                     horizon=jnp.asarray(horizon, dtype), rows=jnp.ones(lattice.shape, dtype), rule=rule)
     if s_c is not None:
@@ -162,5 +178,6 @@ def build_model(
         load=jnp.asarray(np.zeros(shape) if load is None else load, dtype),
         free=jnp.asarray(~np.asarray(mask, bool), dtype),
         velocity=jnp.asarray(np.where(mask, vel, 0.0), dtype),
+        schedule=schedule,
     )
     return model, rule.initial(intact, dtype)

@@ -15,8 +15,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxpd.checks import require, warn
-from jaxpd.io.hdf5 import DAMAGE_DTYPE, DumpWriter, read, read_checkpoint, require_idle
+from jaxpd.io.hdf5 import DAMAGE_DTYPE, FIELDS, DumpWriter, read, read_checkpoint, require_idle
 from jaxpd.observe import CrackHistory
+from jaxpd.pd.table import BondTable, bond_table, intact_flags
 from jaxpd.run.simulation import Simulation
 from jaxpd.run.summary import summarize_simulation
 from jaxpd.solve import RESULTS, DirectAdjoint, State, simulate
@@ -78,6 +79,11 @@ class Result:
       ``n_broken``: ``(n_dumps,)``.
     - ``cracks``: one :class:`~jaxpd.observe.CrackHistory` per tracked pre-crack.
     - ``state``: the final :class:`~jaxpd.solve.State`; ``summary``: the JSON summary.
+    - ``displacement`` (m) and ``velocity`` (m/s): ``(n_dumps, 2, ny, nx)`` nodal fields of every
+      dump in the run's dtype (``[dump, (x, y), row, column]``); ``bonds``: the model's
+      :class:`~jaxpd.pd.table.BondTable` (None without PD bonds); ``bond_intact``:
+      ``(n_dumps, n_bonds)`` bool, which of them are intact at each dump. All None when the run
+      was made with ``keep_fields=False``, or resumed from a file that did not save its fields.
     """
 
     simulation: Simulation
@@ -87,6 +93,24 @@ class Result:
     cracks: list[CrackHistory]
     state: State
     summary: dict
+    displacement: np.ndarray | None = None
+    velocity: np.ndarray | None = None
+    bonds: BondTable | None = None
+    bond_intact: np.ndarray | None = None
+
+
+def _bonds(sim: Simulation) -> BondTable | None:
+    """The bond table of ``sim``'s model (None without bonds), pre-cracks from its initial state."""
+    return None if sim.model.pd_window() is None else bond_table(sim.model, sim.lattice, sim.state.bonds)
+
+
+def _fields(sim: Simulation, state: State, bonds: BondTable | None) -> dict:
+    """The arrays of :data:`~jaxpd.io.hdf5.FIELDS` at ``state`` (host numpy, the run's dtype)."""
+    out = dict(displacement=np.asarray(sim.model.grid_displacement(state.u)),
+               velocity=np.asarray(sim.model.grid_displacement(state.v)))
+    if bonds is not None:
+        out["bond_intact"] = intact_flags(sim.model, state.bonds)
+    return out
 
 
 def _krylov_summary(krylov) -> dict:
@@ -105,13 +129,16 @@ def _progress(total, done, enabled):
     return tqdm(total=total, initial=done, unit="step", file=sys.stderr, leave=False)
 
 
-def run(sim: Simulation, out=None, *, save_displacement: bool = False, progress: bool | None = None,
-        checkpoint_every: int = 1, overwrite: bool = False) -> Result:
+def run(sim: Simulation, out=None, *, save_fields: bool = False, keep_fields: bool = True,
+        progress: bool | None = None, checkpoint_every: int = 1, overwrite: bool = False) -> Result:
     """Run ``sim``; dump every ``sim.dump_every`` steps (and at t = 0) to ``out`` (HDF5) if given.
 
     An existing ``out`` is refused (ValueError) unless ``overwrite``, and always while another
     process has it open: a second run never empties the first one's file.
 
+    Fields: the nodal displacement and velocity and the bonds' intact flags of every dump are
+    kept in the :class:`Result` (``keep_fields``; about (32 + n_bonds/n_nodes) bytes per node and
+    dump in float64) and written to ``out`` with ``save_fields`` (see :mod:`jaxpd.io.hdf5`).
     ``progress``: show a progress bar (default: when stderr is a terminal). ``checkpoint_every``:
     save the full integrator state to ``out`` after every that many dumps (and after the first
     and last), so that :func:`resume` can finish an interrupted run; 0: never. The default, every
@@ -123,16 +150,13 @@ def run(sim: Simulation, out=None, *, save_displacement: bool = False, progress:
     """
     require(isinstance(checkpoint_every, int) and 0 <= checkpoint_every <= MAX_CHECKPOINT_EVERY,
             f"checkpoint_every must be an integer in [0, {MAX_CHECKPOINT_EVERY}], got {checkpoint_every!r}")
-    writer = (DumpWriter(out, sim.lattice, case=sim.name, config=_file_config(sim), region=sim.model.region(),
-                         displacement=save_displacement, overwrite=overwrite)
+    bonds = _bonds(sim) if (save_fields or keep_fields) else None
+    writer = (DumpWriter(out, sim.lattice, case=sim.name, config=sim.config, region=sim.model.region(),
+                         fields=sim.model.dtype if save_fields else None, bonds=bonds, overwrite=overwrite)
               if out is not None else None)
-    return _loop(sim, sim.state, writer, ([], [], []), checkpoint_every=checkpoint_every, wall=0.0,
-                 krylov=np.zeros(3, np.int64), save_displacement=save_displacement, progress=progress)
-
-
-def _file_config(sim: Simulation) -> dict:
-    """The configuration written to the output: ``sim.config`` and, if any, its ``recipe``."""
-    return dict(sim.config, recipe=sim.recipe) if sim.recipe is not None else dict(sim.config)
+    dumps = dict(times=[], damage=[], n_broken=[], **({name: [] for name in FIELDS} if keep_fields else {}))
+    return _loop(sim, sim.state, writer, dumps, bonds, checkpoint_every=checkpoint_every, wall=0.0,
+                 krylov=np.zeros(3, np.int64), save_fields=save_fields, progress=progress)
 
 
 def _leaf_paths(tree) -> list[str]:
@@ -143,13 +167,14 @@ def _leaf_paths(tree) -> list[str]:
 def resume(path, sim: Simulation, *, progress: bool | None = None) -> Result:
     """Finish the interrupted run of ``sim`` in the jaxpd file ``path`` from its latest checkpoint.
 
-    ``sim`` must be the simulation that wrote the file (same state layout; for the built-in cases
-    :func:`jaxpd.cases.resume` rebuilds it from the recipe stored in the file). Dumps written
+    ``sim`` must be the simulation that wrote the file (same state layout; :func:`jaxpd.resume`
+    rebuilds it from the problem stored in the file). Dumps written
     after the checkpoint are dropped, the run goes on to its end appending to ``path`` (with the
     file's checkpoint interval and displacement setting), and the summary is written as by
     :func:`run`, from all dumps. A float64 run needs ``jax_enable_x64``. Resuming a finished file
     rewrites its summary. Raises ValueError if ``path`` is not a jaxpd file with a checkpoint or
-    its state does not fit ``sim``, or another process is still writing it.
+    its state does not fit ``sim``, or another process is still writing it. The result has the
+    fields (:class:`Result`) when the file saved them, else None.
     """
     require_idle(path)
     ckpt = read_checkpoint(path)
@@ -163,48 +188,54 @@ def resume(path, sim: Simulation, *, progress: bool | None = None) -> Result:
                          f"expected {bad[1]} (a float64 run needs jax_enable_x64)")
     state = jax.tree.unflatten(treedef, [jnp.asarray(leaf) for leaf in ckpt.leaves])
     n = ckpt.n_dumps
-    dumps = (list(data.times[:n]), list(data.damage[:n]), [int(b) for b in data.n_broken[:n]])
-    return _loop(sim, state, DumpWriter.reopen(path, n), dumps, checkpoint_every=ckpt.every, wall=ckpt.wall_s,
-                 krylov=ckpt.krylov, save_displacement=data.displacement is not None, progress=progress)
+    saved = data.displacement is not None
+    dumps = dict(times=list(data.times[:n]), damage=list(data.damage[:n]), n_broken=[int(b) for b in data.n_broken[:n]])
+    dumps.update({name: list(getattr(data, name)[:n]) for name in FIELDS if getattr(data, name) is not None})
+    return _loop(sim, state, DumpWriter.reopen(path, n), dumps, data.bonds, checkpoint_every=ckpt.every,
+                 wall=ckpt.wall_s, krylov=ckpt.krylov, save_fields=saved, progress=progress)
 
 
-def _loop(sim: Simulation, state: State, writer, dumps, *, checkpoint_every, wall, krylov, save_displacement,
-          progress) -> Result:
-    """Advance ``state`` (taken after ``len(dumps[0])`` dumps) to the end of ``sim``, one
+def _loop(sim: Simulation, state: State, writer, dumps: dict, bonds: BondTable | None, *, checkpoint_every, wall,
+          krylov, save_fields, progress) -> Result:
+    """Advance ``state`` (taken after ``len(dumps["times"])`` dumps) to the end of ``sim``, one
     :func:`~jaxpd.solve.simulate` call per dump interval.
 
-    ``dumps``: the lists ``(times, damages, n_broken)`` so far (empty: a new run, and ``state``
-    is dumped first); ``wall`` (s) and ``krylov`` (BiCGSTAB sum, steps, max): totals so far.
+    ``dumps``: lists of the dumps so far, ``times``, ``damage``, ``n_broken`` and the
+    :data:`~jaxpd.io.hdf5.FIELDS` the result keeps (empty: a new run, and ``state`` is dumped
+    first); ``bonds``: the model's bond table, for the bond fields; ``wall`` (s) and ``krylov``
+    (BiCGSTAB sum, steps, max): totals so far.
     """
     model = sim.model
-    times, damages, broken = dumps
     krylov = np.array(krylov, np.int64)
     if progress is None:
         progress = sys.stderr.isatty()
     paths = _leaf_paths(state)
     start = time.perf_counter()
+    kept = [name for name in FIELDS if name in dumps]
 
     def dump(s: State):
         damage, n_broken = _observe(model, s)
         damage = np.asarray(damage, DAMAGE_DTYPE)
         t = int(s.step) * sim.dt
-        times.append(t)
-        damages.append(damage)
-        broken.append(int(round(float(n_broken))))
+        dumps["times"].append(t)
+        dumps["damage"].append(damage)
+        dumps["n_broken"].append(int(round(float(n_broken))))
+        fields = _fields(sim, s, bonds) if (kept or save_fields) else {}
+        for name in kept:
+            dumps[name].append(fields.get(name))
         if writer is None:
             return
-        displacement = np.asarray(model.grid_displacement(s.u)) if save_displacement else None
-        writer.append(t, int(s.step), broken[-1], damage, displacement)
-        k = len(times) - 1
+        writer.append(t, int(s.step), dumps["n_broken"][-1], damage, **fields)
+        k = len(dumps["times"]) - 1
         if checkpoint_every and (k % checkpoint_every == 0 or int(s.step) == sim.n_steps):
-            writer.checkpoint([np.asarray(leaf) for leaf in jax.tree.leaves(s)], paths, n_dumps=len(times),
+            writer.checkpoint([np.asarray(leaf) for leaf in jax.tree.leaves(s)], paths, n_dumps=k + 1,
                               every=checkpoint_every, wall_s=wall + time.perf_counter() - start, krylov=krylov)
 
     done = int(state.step)
     bar = _progress(sim.n_steps, done, progress)
     try:
         raise_for(state.result, int(state.failed_step), sim)
-        if not times:
+        if not dumps["times"]:
             dump(state)
         while done < sim.n_steps:
             chunk = min(sim.dump_every, sim.n_steps - done)
@@ -220,7 +251,8 @@ def _loop(sim: Simulation, state: State, writer, dumps, *, checkpoint_every, wal
             if bar is not None:
                 bar.update(chunk)
         jax.block_until_ready(state)
-        summary, histories = summarize_simulation(sim, np.asarray(times), np.stack(damages),
+        times, damage = np.asarray(dumps["times"]), np.stack(dumps["damage"])
+        summary, histories = summarize_simulation(sim, times, damage,
                                                   wall_s=wall + time.perf_counter() - start, **_krylov_summary(krylov))
         if writer is not None:
             writer.finish(summary)
@@ -231,5 +263,6 @@ def _loop(sim: Simulation, state: State, writer, dumps, *, checkpoint_every, wal
             bar.close()
         if writer is not None:
             writer.close()
-    return Result(simulation=sim, times=np.asarray(times), damage=np.stack(damages), n_broken=np.asarray(broken),
-                  cracks=histories, state=state, summary=summary)
+    fields = {name: None if dumps[name][0] is None else np.stack(dumps[name]) for name in kept}
+    return Result(simulation=sim, times=times, damage=damage, n_broken=np.asarray(dumps["n_broken"]), cracks=histories,
+                  state=state, summary=summary, bonds=bonds if kept else None, **fields)

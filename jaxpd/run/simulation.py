@@ -1,5 +1,5 @@
 """A complete run description: model, initial state, scheme, time step, dump schedule, and the
-host-side facts (lattice geometry, case name, configuration, recipe) that the traced model leaves out."""
+host-side facts (lattice geometry, case name, configuration) that the traced model leaves out."""
 
 from __future__ import annotations
 
@@ -34,8 +34,9 @@ class Simulation:
     - ``dt``: time step (s); ``n_steps``: steps to take; ``dump_every``: steps between dumps.
     - ``cracks``: pre-cracks whose growth is tracked (one tracked crack each).
     - ``scheme``: the :class:`~jaxpd.solve.AbstractScheme`.
-    - ``recipe``: ``{"case": name, "options": {...}}``, the exact call that builds this simulation
-      again (set by the built-in cases; stored in the output so that a run can be resumed), or None.
+
+    A simulation made by :func:`jaxpd.problem.discretise` holds its problem in
+    ``config["problem"]``, so that its run file can rebuild it (:func:`jaxpd.problem.simulation_of`).
     """
 
     name: str
@@ -48,7 +49,6 @@ class Simulation:
     cracks: tuple[Segment, ...] = ()
     config: dict = dataclasses.field(default_factory=dict)
     scheme: AbstractScheme = CentralDifference()
-    recipe: dict | None = None
 
     @property
     def dtype(self) -> str:
@@ -85,7 +85,7 @@ def _steps(dt: float, t_end: float, dump_interval: float) -> tuple[int, int]:
 
 def make_simulation(
     name, model, history, *, lattice: Lattice, dt, t_end, dump_interval, cracks=(), config=None, allow_unstable=False,
-    scheme="explicit", recipe=None,
+    scheme="explicit",
 ) -> Simulation:
     """Check the time parameters and assemble a :class:`Simulation`.
 
@@ -114,4 +114,4 @@ def make_simulation(
     cfg.update(dt_s=dt, t_end_s=n_steps * dt, dump_every=dump_every, n_steps=n_steps, stable_dt_s=stable,
                dtype=str(jnp.dtype(model.dtype)), scheme=scheme_name(scheme))
     return Simulation(name=name, model=model, state=state, lattice=lattice, dt=float(dt), n_steps=n_steps,
-                      dump_every=dump_every, cracks=tuple(cracks), config=cfg, scheme=scheme, recipe=recipe)
+                      dump_every=dump_every, cracks=tuple(cracks), config=cfg, scheme=scheme)

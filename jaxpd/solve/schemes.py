@@ -34,7 +34,7 @@ from jaxpd.model import AbstractModel
 from jaxpd.model import tree_apply as _map
 from jaxpd.solve.krylov import bicgstab
 from jaxpd.solve.results import RESULTS, first_failure
-from jaxpd.solve.state import State, acceleration, initial_state, step_outcome
+from jaxpd.solve.state import State, acceleration, impose_velocity, initial_state, step_outcome
 
 
 class AbstractScheme(eqx.Module):
@@ -65,12 +65,18 @@ class CentralDifference(AbstractScheme):
     :meth:`~jaxpd.model.AbstractModel.stable_dt`."""
 
     def step(self, model: AbstractModel, state: State, dt) -> tuple[State, dict]:
+        t1 = state.t + dt
         u = _map(lambda u, v, a: u + dt * v + (0.5 * dt * dt) * a, state.u, state.v, state.a)
-        a, history = acceleration(model, u, state.bonds)
+        if model.timed_velocity:
+            u_imposed, v_imposed = impose_velocity(model, state.u, state.v, t1, dt)
+            u = _map(lambda free, u, w: free * u + w, model.free, u, u_imposed)
+        a, history = acceleration(model, u, state.bonds, t1)
         v = _map(lambda v, a0, a1: v + (0.5 * dt) * (a0 + a1), state.v, state.a, a)
+        if model.timed_velocity:
+            v = _map(lambda free, v, w: free * v + w, model.free, v, v_imposed)
         step = state.step + 1
         result, failed = first_failure(state.result, state.failed_step, step_outcome(model, u, v), step)
-        return State(u=u, v=v, a=a, bonds=history, t=state.t + dt, step=step, failed_step=failed, result=result), {}
+        return State(u=u, v=v, a=a, bonds=history, t=t1, step=step, failed_step=failed, result=result), {}
 
     def masked_step(self, model: AbstractModel, state: State, dt, go) -> tuple[State, dict]:
         """A step of size zero where ``go`` is False: it leaves u, v, a, t and the bond history exactly
@@ -127,16 +133,21 @@ class ImplicitNewmark(AbstractScheme):
         a1 = 1.0 / (alpha * dt * dt)
         history = state.bonds
         solve = _map(lambda free, inv: free * (inv > 0).astype(free.dtype), model.free, model.inverse_mass)
-        predictor = _map(lambda s, free, u, v, a, vel: s * (u + dt * v + (0.5 * dt * dt) * a)
-                         + (1 - free) * (u + dt * vel) + (free - s) * u,
-                         solve, model.free, state.u, state.v, state.a, model.velocity)
+        t_next = state.t + dt
+        if model.timed_velocity:
+            moved, v_imposed = impose_velocity(model, state.u, state.v, t_next, dt)
+        else:
+            moved = _map(lambda u, vel: u + dt * vel, state.u, model.velocity)
+        predictor = _map(lambda s, free, u, v, a, m: s * (u + dt * v + (0.5 * dt * dt) * a) + (1 - free) * m
+                         + (free - s) * u, solve, model.free, state.u, state.v, state.a, moved)
 
         def matvec(x):
             kx = model.stiffness(x, history)
             return _map(lambda s, k, m, x: s * (k + a1 * m * x) + (1 - s) * x, solve, kx, model.mass, x)
 
         k_predictor = model.stiffness(predictor, history)
-        r0 = _map(lambda s, f, k, m, a: s * (f - k - m * a), solve, model.load, k_predictor, model.mass, state.a)
+        r0 = _map(lambda s, f, k, m, a: s * (f - k - m * a), solve, model.external_force(t_next), k_predictor,
+                  model.mass, state.a)
         inv_diag = _map(lambda s, inv: s * inv / a1 + (1 - s), solve, model.inverse_mass)
         zeros = _map(jnp.zeros_like, r0)
         correction, iterations, residual = bicgstab(matvec, r0, zeros, inv_diag, self.tol, self.maxiter)
@@ -144,9 +155,11 @@ class ImplicitNewmark(AbstractScheme):
         u = _map(jnp.add, predictor, correction)
         acc = _map(lambda s, a, d: s * (a + a1 * d), solve, state.a, correction)
         vel = _map(lambda v, a0, a1_: v + dt * ((1 - delta) * a0 + delta * a1_), state.v, state.a, acc)
+        if model.timed_velocity:
+            vel = _map(lambda free, v, w: free * v + w, model.free, vel, v_imposed)
         _, history = model.internal_force(u, history)
         step = state.step + 1
         outcome = RESULTS.where(iterations >= self.maxiter, RESULTS.solver_failed, step_outcome(model, u, vel))
         result, failed = first_failure(state.result, state.failed_step, outcome, step)
-        new = State(u=u, v=vel, a=acc, bonds=history, t=state.t + dt, step=step, failed_step=failed, result=result)
+        new = State(u=u, v=vel, a=acc, bonds=history, t=t_next, step=step, failed_step=failed, result=result)
         return new, dict(krylov_iterations=iterations, krylov_residual=residual)

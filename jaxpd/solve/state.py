@@ -40,11 +40,21 @@ class Initial(eqx.Module):
     u0: object = None
 
 
-def acceleration(model: AbstractModel, u, history):
-    """``(a, history)``: M⁻¹(F − K u) on the free dofs (0 on prescribed ones), bonds broken at ``u`` first."""
+def acceleration(model: AbstractModel, u, history, t):
+    """``(a, history)`` at time ``t`` (s): M⁻¹(F(t) − K u) on the free dofs (0 on prescribed ones),
+    bonds broken at ``u`` first."""
     force, history = model.internal_force(u, history)
-    return tree_apply(lambda f, load, free, inv: free * (f + load) * inv, force, model.load, model.free,
+    return tree_apply(lambda f, load, free, inv: free * (f + load) * inv, force, model.external_force(t), model.free,
                       model.inverse_mass), history
+
+
+def impose_velocity(model: AbstractModel, u0, v0, t1, dt):
+    """``(u1, v1)`` of the prescribed dofs of a velocity that varies in time, over a step of ``dt``
+    (s) to ``t1``: v1 = v(t1) and u1 = u0 + Δt (v0 + v1)/2 (exact for the piecewise-linear
+    amplitudes of :mod:`jaxpd.schedule`); 0 on free dofs."""
+    v1 = tree_apply(lambda free, v: (1 - free) * v, model.free, model.prescribed_velocity(t1))
+    u1 = tree_apply(lambda free, u, a, b: (1 - free) * (u + (0.5 * dt) * (a + b)), model.free, u0, v0, v1)
+    return u1, v1
 
 
 def step_outcome(model: AbstractModel, u, v) -> RESULTS:
@@ -68,13 +78,14 @@ def initial_state(model: AbstractModel, history, u0=None) -> State:
     A model whose fixed-capacity tables overflowed starts with ``RESULTS.capacity_overflow``.
     """
     u0 = tree_apply(jnp.zeros_like, model.mass) if u0 is None else tree_apply(lambda x: jnp.asarray(x, model.dtype), u0)
-    a0, history = acceleration(model, u0, history)
+    t0 = jnp.zeros((), model.dtype)
+    a0, history = acceleration(model, u0, history, t0)
     return State(
         u=u0,
-        v=tree_apply(lambda free, vel: (1 - free) * vel, model.free, model.velocity),
+        v=tree_apply(lambda free, vel: (1 - free) * vel, model.free, model.prescribed_velocity(t0)),
         a=a0,
         bonds=history,
-        t=jnp.zeros((), model.dtype),
+        t=t0,
         step=jnp.zeros((), jnp.int32),
         failed_step=jnp.where(model.overflow(), 0, -1).astype(jnp.int32),
         result=RESULTS.where(model.overflow(), RESULTS.capacity_overflow, RESULTS.successful),

@@ -105,8 +105,14 @@ def pad_model(model: PDModel, capacity: Capacity, dx: float) -> PDModel:
     )
     pd = dataclasses.replace(model.pd, bonds=bonds, rows=_grid(model.pd.rows, capacity))
     mass = _grid(model.mass, capacity, fill=1.0)  # any positive mass: these dofs never move
+    schedule = model.schedule
+    if schedule is not None:  # timed patterns (k, 2, ny, nx) pad like the step fields
+        schedule = dataclasses.replace(
+            schedule, forces=None if schedule.forces is None else _grid(schedule.forces, capacity),
+            velocities=None if schedule.velocities is None else _grid(schedule.velocities, capacity))
     return dataclasses.replace(model, pd=pd, mass=mass, load=_grid(model.load, capacity),
-                               free=_grid(model.free, capacity), velocity=_grid(model.velocity, capacity))
+                               free=_grid(model.free, capacity), velocity=_grid(model.velocity, capacity),
+                               schedule=schedule)
 
 
 def pad_state(state: State, model: PDModel, capacity: Capacity) -> State:

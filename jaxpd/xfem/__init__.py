@@ -1,5 +1,6 @@
 """XFEM on the uniform lattice: Q4 stencil elements, Heaviside / branch enrichment, lumped masses,
-static verification solves, fracture post-processing and the critical time step."""
+static verification solves, fracture post-processing (K_I, K_II, the mixed-mode kink angle) and the
+critical time step."""
 
 from jaxpd.xfem.cut import CrackTip as CrackTip
 from jaxpd.xfem.cut import EnrichmentLayout as EnrichmentLayout
@@ -17,6 +18,8 @@ from jaxpd.xfem.enrichment import stiffness_action as stiffness_action
 from jaxpd.xfem.fracture import crack_opening as crack_opening
 from jaxpd.xfem.fracture import displacement_at as displacement_at
 from jaxpd.xfem.fracture import stress_intensity as stress_intensity
+from jaxpd.xfem.kink import mts_kink_angle as mts_kink_angle
+from jaxpd.xfem.kink import plate_stress_intensity as plate_stress_intensity
 from jaxpd.xfem.mass import inverse_mass as inverse_mass
 from jaxpd.xfem.mass import lumped_mass as lumped_mass
 from jaxpd.xfem.stability import critical_time_step as critical_time_step

@@ -12,10 +12,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxpd.schedule import Schedule
 from jaxpd.checks import require
 from jaxpd.geometry import Lattice, Segment
 from jaxpd.materials import Material
-from jaxpd.model import REGIONS, AbstractModel
+from jaxpd.model import REGIONS, AbstractModel, scale_loads
 from jaxpd.xfem.cut import classify
 from jaxpd.xfem.element import q4_stiffness
 from jaxpd.xfem.enrichment import Enrichment, build_enrichment, stiffness_action
@@ -40,6 +41,10 @@ class AbstractLumpedModel(AbstractModel):
 
     def stable_dt(self) -> float:
         return float(self.critical_dt)
+
+    def grid_dofs(self, grid):
+        """``(grid, 0)``: nodal dofs ``grid`` ``(..., 2, ny, nx)``, enriched dofs 0 ``(..., capacity, 2)``."""
+        return grid, jnp.zeros(grid.shape[:-3] + (self.enrichment.capacity, 2), grid.dtype)
 
     def _scale_elements(self, E):
         """The model with every element stiffness (standard and enriched, all ∝ E at fixed ν)
@@ -69,6 +74,7 @@ class XFEMModel(AbstractLumpedModel):
     free: tuple
     velocity: tuple
     critical_dt: jnp.ndarray
+    schedule: Schedule | None = None
 
     def internal_force(self, dofs, history):
         """Restoring force −K d on both dof blocks (N); the (empty) history passes through."""
@@ -100,7 +106,7 @@ class XFEMModel(AbstractLumpedModel):
             material = eqx.tree_at(lambda m: m.G_c, material, jnp.asarray(G_c))
         model = eqx.tree_at(lambda m: m.material, model, material)
         if load_scale is not None:
-            model = eqx.tree_at(lambda m: m.load, model, jax.tree.map(lambda f: f * load_scale, model.load))
+            model = scale_loads(model, load_scale)
         return model
 
     def parameters(self) -> dict:

@@ -1,0 +1,18 @@
+"""The built-in cases by name (the CLI's CASE), and building one."""
+
+from __future__ import annotations
+
+from jaxpd.cases.plates import branching, crack_speed, kalthoff_winkler
+from jaxpd.cases.specimens import crack_face_pressure, hole_plate, inclined_crack
+from jaxpd.checks import require_choice
+from jaxpd.run import Simulation
+
+#: The paper's three examples (§6), then the specimens beyond it (:mod:`jaxpd.cases.specimens`).
+CASES = {"branching": branching, "crack_speed": crack_speed, "kalthoff_winkler": kalthoff_winkler,
+         "hole_plate": hole_plate, "crack_face_pressure": crack_face_pressure, "inclined_crack": inclined_crack}
+
+
+def get_case(name: str, **options) -> Simulation:
+    """Build the built-in case ``name`` (one of :data:`CASES`) with keyword ``options``."""
+    require_choice("case name", name, tuple(CASES))
+    return CASES[name](**options)
