@@ -196,10 +196,9 @@ def _histories(data: RunData) -> list[CrackHistory]:
 
 
 def _plate(ax: Axes, data: RunData, crack_color: str) -> None:
-    """Pre-cracks as lines, mm axes with equal aspect."""
-    for k, c in enumerate(data.cracks):
-        ax.plot(np.array([c.start[0], c.end[0]]) * _MM, np.array([c.start[1], c.end[1]]) * _MM, color=crack_color,
-                lw=2, label="pre-crack" if k == 0 else None)
+    """Pre-cracks as lines (whole polylines), mm axes with equal aspect."""
+    for k, line in enumerate(data.crack_lines):
+        ax.plot(line[:, 0] * _MM, line[:, 1] * _MM, color=crack_color, lw=2, label="pre-crack" if k == 0 else None)
     ax.set(aspect="equal", xlabel="x (mm)", ylabel="y (mm)")
 
 

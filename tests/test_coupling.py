@@ -93,7 +93,7 @@ def test_pulse_crosses_from_xfe_into_pd_with_small_reflection(x64):
     u0 = np.stack([g, 0 * g])
     v0 = np.stack([2 * c * (x - x0) / width**2 * g, 0 * g])
     state = jaxpd.initial_state(model, history, model.grid_dofs(jnp.asarray(u0)))
-    state = eqx.tree_at(lambda s: s.v, state, (jnp.asarray(v0, state.v[0].dtype), state.v[1]))
+    state = eqx.tree_at(lambda s: s.v, state, model.grid_dofs(jnp.asarray(v0, state.u[0].dtype)))
     dt = 25e-9
     mass = np.asarray(model.grid_displacement(model.mass))
 

@@ -67,6 +67,9 @@ def test_malformed_problems_are_refused_naming_the_key(change, words):
           cracks=[]), "body falls apart into 2 pieces"),
     (dict(model={"kind": "coupled", "pd_region": {"rectangle": [12e-3, 0, 30e-3, 12e-3]}}),
      "model.pd_region misses the tip (0.01, 0.006) m of cracks[0]"),
+    (dict(cracks=[{"points": [[0.0, 6e-3], [4e-3, 6e-3], [10e-3, 7.3e-3]]}],
+          model={"kind": "coupled", "pd_region": {"rectangle": [6e-3, 0, 30e-3, 12e-3]}}),
+     "model.pd_region misses the kink (point 1) (0.004, 0.006) m of cracks[0]"),
 ])
 def test_inconsistent_problems_are_refused_before_building(change, words):
     problem = Problem.from_dict(_spec(**change))
@@ -156,8 +159,9 @@ def test_pd_region_a_box_around_a_hole(x64):
     body = layout(Problem.from_dict(spec)).body
     inner = (region == REGIONS["pd"]) & body & (np.hypot(x - 20e-3, y - 15e-3) > 3e-3 + 3 * DX)
     assert inner.sum() > 20
-    peak = np.abs(np.asarray(force[0])).max()
-    assert np.abs(np.asarray(force[0])[:, inner]).max() < 1e-9 * peak
+    force = np.asarray(model.grid_displacement(force))
+    peak = np.abs(force).max()
+    assert np.abs(force[:, inner]).max() < 1e-9 * peak
 
 
 def test_timed_load_ramps_and_a_step_is_bitwise_unchanged(x64):

@@ -13,7 +13,7 @@ The nodes of the body are PD nodes (the PD region, any node set) or XFE nodes (t
 The paper's layout (XFE left of a vertical line, Table 3) is the PD region ``x >= interface_x``.
 For speed the PD force is evaluated only on the PD window, the bounding box of the PD nodes grown
 by the horizon (the XFE nodes they bond to), and the XFE force on the XFE window, the bounding box
-of the XFE elements; each window's force is padded back onto the grid.
+of the XFE elements; the dofs are split at the PD window's first column (see :class:`CoupledModel`).
 """
 
 from __future__ import annotations
@@ -44,21 +44,26 @@ from jaxpd.xfem.model import AbstractLumpedModel, cut_elements
 from jaxpd.xfem.stability import critical_time_step
 
 
-def _pad_window(field: jnp.ndarray, window: tuple[int, int, int, int], shape: tuple[int, int]) -> jnp.ndarray:
-    """A ``(2, rows, cols)`` window field placed on the ``(2, ny, nx)`` grid (zeros elsewhere)."""
-    r0, r1, c0, c1 = window
-    return jnp.pad(field, ((0, 0), (r0, shape[0] - r1), (c0, shape[1] - c1)))
-
-
 def _cut(grid: jnp.ndarray, window: tuple[int, int, int, int]) -> jnp.ndarray:
     r0, r1, c0, c1 = window
     return grid[..., r0:r1, c0:c1]
 
 
+def _place(field: jnp.ndarray, rows: tuple[int, int], cols: tuple[int, int], shape: tuple[int, int]) -> jnp.ndarray:
+    """A ``(2, rows, cols)`` field placed at ``rows``/``cols`` of a ``(2, *shape)`` block, zeros elsewhere
+    (no padding at all when it fills the block, as in the paper's layout)."""
+    widths = ((0, 0), (rows[0], shape[0] - rows[1]), (cols[0], shape[1] - cols[1]))
+    return field if all(w == (0, 0) for w in widths) else jnp.pad(field, widths)
+
+
 class CoupledModel(AbstractLumpedModel):
     """XFEM far field + PD near field (final).
 
-    Dofs: ``(grid (2, ny, nx), a (capacity, 2))`` (m): the nodal displacements and the enriched dofs.
+    Dofs: ``(left (2, ny, c0), right (2, ny, nx − c0), a (capacity, 2))`` (m): the nodal
+    displacements split at the PD window's first column ``c0``, and the enriched dofs. The PD force
+    reads and writes its window inside ``right`` (all of it in the paper's layout, so no slice and
+    no padding: the split measured 3× faster on the CPU than slicing one full grid), the XFE force
+    the columns of its window from both blocks.
 
     **Fields**
 
@@ -68,7 +73,7 @@ class CoupledModel(AbstractLumpedModel):
     - ``xfe_box``: static, the same for the XFE elements' corners; ``enrichment`` and
       ``xfe_rows`` (1 on XFE nodes: standard rows kept) live on it; ``element_stiffness`` ``(8, 8)`` (N/m).
     - ``kinds``: ``(ny, nx)`` int8 region id of every node (:data:`~jaxpd.model.REGIONS`).
-    - ``mass`` (kg), ``load`` (N), ``free``, ``velocity`` (m/s): pairs like the dofs.
+    - ``mass`` (kg), ``load`` (N), ``free``, ``velocity`` (m/s): triples like the dofs.
     - ``critical_dt``: stable step (s): min of the PD Silling–Askari step and 0.95 × the
       power-iteration estimate of 2/sqrt(λ_max(M⁻¹K)) of the coupled operator.
     - ``schedule``: loads and velocities that vary in time, or None.
@@ -92,36 +97,63 @@ class CoupledModel(AbstractLumpedModel):
     @property
     def shape(self) -> tuple[int, int]:
         """Lattice shape ``(ny, nx)``."""
-        return self.mass[0].shape[1:]
+        left, right = self.mass[0], self.mass[1]
+        return left.shape[1], left.shape[2] + right.shape[2]
+
+    def _pd_input(self, right):
+        r0, r1, c0, c1 = self.pd_box
+        return right[:, r0:r1, : c1 - c0]
+
+    def _xfe_input(self, left, right):
+        r0, r1, c0, c1 = self.xfe_box
+        split = self.pd_box[2]
+        parts = [left[:, r0:r1, c0:min(c1, split)], right[:, r0:r1, max(c0, split) - split : max(c1 - split, 0)]]
+        parts = [p for p in parts if p.shape[-1]]
+        return parts[0] if len(parts) == 1 else jnp.concatenate(parts, axis=-1)
 
     def _combine(self, k_pd, dofs):
-        """K d on both dof blocks from the PD window's K u (``k_pd``) and the XFE elements."""
-        grid, a = dofs
-        k_x, k_a = xfe_stiffness(_cut(grid, self.xfe_box), a, self.element_stiffness, self.enrichment,
+        """K d on the three dof blocks from the PD window's K u (``k_pd``) and the XFE elements."""
+        left, right, a = dofs
+        k_x, k_a = xfe_stiffness(self._xfe_input(left, right), a, self.element_stiffness, self.enrichment,
                                  self.xfe_rows)
-        shape = self.shape
-        return _pad_window(k_pd, self.pd_box, shape) + _pad_window(k_x, self.xfe_box, shape), k_a
+        r0, r1, c0, c1 = self.xfe_box
+        split = self.pd_box[2]
+        n_left = min(c1, split) - c0 if c0 < split else 0
+        k_left = (_place(k_x[:, :, :n_left], (r0, r1), (c0, c0 + n_left), left.shape[1:]) if n_left
+                  else jnp.zeros_like(left))
+        k_right = _place(k_pd, self.pd_box[:2], (0, self.pd_box[3] - split), right.shape[1:])
+        if k_x.shape[-1] > n_left:
+            start = max(c0, split) - split
+            k_right = k_right + _place(k_x[:, :, n_left:], (r0, r1), (start, c1 - split), right.shape[1:])
+        return k_left, k_right, k_a
 
     def internal_force(self, dofs, history):
-        """``(forces, history)``: restoring forces −K d (N) on both dof blocks, bonds broken first."""
-        f_pd, history = self.pd(_cut(dofs[0], self.pd_box), history)
+        """``(forces, history)``: restoring forces −K d (N) on the three dof blocks, bonds broken first."""
+        f_pd, history = self.pd(self._pd_input(dofs[1]), history)
         return jax.tree.map(jnp.negative, self._combine(-f_pd, dofs)), history
 
     def stiffness(self, dofs, history):
         """K d (N) with the bond state of ``history`` held fixed."""
-        return self._combine(-self.pd.frozen(_cut(dofs[0], self.pd_box), history), dofs)
+        return self._combine(-self.pd.frozen(self._pd_input(dofs[1]), history), dofs)
 
     def damage(self, history) -> jnp.ndarray:
         """Damage φ ``(ny, nx)`` of the PD nodes (0 on XFE nodes)."""
+        r0, r1, c0, c1 = self.pd_box
         d = (self.pd.damage(history) * self.pd.rows)[None]
-        return _pad_window(d, self.pd_box, self.shape)[0]
+        return _place(d, (r0, r1), (c0, c1), self.shape)[0]
 
     def n_broken(self, history) -> jnp.ndarray:
         return self.pd.n_broken(history)
 
     def grid_displacement(self, dofs) -> jnp.ndarray:
-        """Nodal displacement ``(2, ny, nx)`` (m): the standard dofs (ψ_i(x_i) = 0, REFERENCE §4)."""
-        return dofs[0]
+        """Nodal displacement ``(..., 2, ny, nx)`` (m): the standard dofs (ψ_i(x_i) = 0, REFERENCE §4)."""
+        return jnp.concatenate([dofs[0], dofs[1]], axis=-1)
+
+    def grid_dofs(self, grid):
+        """The three dof blocks of a ``(..., 2, ny, nx)`` grid field, enriched dofs 0."""
+        split = self.pd_box[2]
+        return (grid[..., :split], grid[..., split:],
+                jnp.zeros(grid.shape[:-3] + (self.enrichment.capacity, 2), grid.dtype))
 
     def with_parameters(self, *, E=None, s_c=None, G_c=None, load_scale=None) -> "CoupledModel":
         pd, material = self.pd.with_parameters(self.material, E=E, s_c=s_c, G_c=G_c)
@@ -270,23 +302,24 @@ def build_coupled_model(
         reach[m + dj, m + di] = reach[m - dj, m - di] = True
     bonded_to_xfe = ndimage.binary_dilation(xfe_nodes, structure=reach)
 
-    def grid(field):  # a (2, ny, nx) host field as the grid dof block
-        return jnp.asarray(np.broadcast_to(field, shape), dtype)
+    def blocks(field, enriched):  # a (2, ny, nx) host field and an enriched block as the three dof blocks
+        field = jnp.asarray(np.broadcast_to(field, shape), dtype)
+        return field[:, :, :c0], field[:, :, c0:], enriched
 
     model = CoupledModel(
         material=material, pd_box=pd_window, xfe_box=xfe_window, pd=pd, element_stiffness=k_e,
         enrichment=enrichment, xfe_rows=jnp.asarray(xfe_rows, dtype),
         kinds=jnp.asarray(_kinds(pd_nodes, xfe_nodes, coupling_elements, bonded_to_xfe)),
-        mass=(grid(grid_mass), jnp.broadcast_to(m_a[:, None], zeros_a.shape).astype(dtype)),
-        load=(grid(np.zeros(shape) if load is None else load), zeros_a),
-        free=(grid(~mask), jnp.ones_like(zeros_a)),
-        velocity=(grid(np.where(mask, vel, 0.0)), zeros_a),
+        mass=blocks(grid_mass, jnp.broadcast_to(m_a[:, None], zeros_a.shape).astype(dtype)),
+        load=blocks(np.zeros(shape) if load is None else load, zeros_a),
+        free=blocks(~mask, jnp.ones_like(zeros_a)),
+        velocity=blocks(np.where(mask, vel, 0.0), zeros_a),
         critical_dt=np.asarray(0.0),
     )
     history = rule.initial(intact, dtype)
     pd_dt = family.stable_dt(float(material.rho) * lattice.volume)
     key_u, key_a = jax.random.split(jax.random.PRNGKey(0))
-    x0 = (grid(np.asarray(jax.random.normal(key_u, shape, dtype))), jax.random.normal(key_a, zeros_a.shape, dtype))
+    x0 = blocks(np.asarray(jax.random.normal(key_u, shape, dtype)), jax.random.normal(key_a, zeros_a.shape, dtype))
     power_dt = float(jax.jit(lambda x, mdl: critical_time_step(lambda d: mdl.stiffness(d, history), mdl.mass, x,
                                                                 power_iterations))(x0, model))
     return dataclasses.replace(model, critical_dt=np.asarray(min(pd_dt, 0.95 * power_dt))), history

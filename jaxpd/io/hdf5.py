@@ -244,6 +244,15 @@ class RunData:
         notches = self.config.get("notches") or ([self.config["notch"]] if "notch" in self.config else [])
         return tuple(Segment(tuple(a), tuple(b)) for a, b in notches)
 
+    @property
+    def crack_lines(self) -> list[np.ndarray]:
+        """Every pre-crack as its polyline ``(n_points, 2)`` (m): the problem's cracks when the run
+        stores its problem, else the tracked segments."""
+        problem = self.config.get("problem")
+        if problem is not None:
+            return [np.asarray(c["points"], float) for c in problem.get("cracks", [])]
+        return [np.asarray([c.start, c.end], float) for c in self.cracks]
+
 
 def _hdf5_signature(path) -> bool:
     try:

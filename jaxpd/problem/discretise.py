@@ -54,9 +54,10 @@ def _common(lay: Layout, problem: Problem, dtype) -> dict:
 
 
 def _require_tips_in_pd(lay: Layout, pd_nodes: np.ndarray) -> None:
-    """No crack tip may lie in an XFE element (corners all in the body, one of them not PD): the
-    coupled model has no crack-tip enrichment (paper §4). ValueError naming the crack otherwise;
-    ends on the body's boundary are not tips."""
+    """No crack tip or polyline kink may lie in an XFE element (corners all in the body, one of them
+    not PD): the coupled model has no crack-tip enrichment (paper §4), and a kink inside an element
+    is the tip of a segment. ValueError naming the crack otherwise; ends on the body's boundary
+    (outside every element) are not tips."""
     la = lay.lattice
     x, y = la.coordinates()
     body, xfe = lay.body, lay.body & ~pd_nodes
@@ -64,12 +65,14 @@ def _require_tips_in_pd(lay: Layout, pd_nodes: np.ndarray) -> None:
                 & (xfe[:-1, :-1] | xfe[:-1, 1:] | xfe[1:, 1:] | xfe[1:, :-1]))
     tol = 1e-9 * la.dx
     for k, segments in enumerate(lay.cracks):
-        for px, py in (segments[0].start, segments[-1].end):
+        points = [segments[0].start] + [s.end for s in segments]
+        for j, (px, py) in enumerate(points):
             inside = ((x[:-1, :-1] - tol <= px) & (px <= x[:-1, 1:] + tol) & (y[:-1, :-1] - tol <= py)
                       & (py <= y[1:, :-1] + tol))
-            require(not (elements & inside).any(), f"model.pd_region misses the tip ({px:g}, {py:g}) m of cracks[{k}]: "
-                    "it lies in an XFE element, and the coupled model has no crack-tip enrichment; grow the PD "
-                    "region to hold the tip")
+            what = "tip" if j in (0, len(points) - 1) else f"kink (point {j})"
+            require(not (elements & inside).any(), f"model.pd_region misses the {what} ({px:g}, {py:g}) m of "
+                    f"cracks[{k}]: it lies in an XFE element, and the coupled model has no crack-tip enrichment; "
+                    "grow the PD region to hold it")
 
 
 def discretise(problem: Problem, model: str | None = None, pd_region=None, *, dtype: str | None = None,
