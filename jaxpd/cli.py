@@ -9,6 +9,7 @@ a value jaxpd adjusted or a caveat of a result is one line ``jaxpd: warning: ...
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import os
 import re
@@ -220,8 +221,6 @@ def _file_conflicts(args) -> list[str]:
 
 def _case_simulation(args):
     """The simulation of the built-in case ``args.name`` with the command's options."""
-    import inspect
-
     from jaxpd.cases import CASES, get_case
     from jaxpd.checks import require_choice
 
@@ -407,8 +406,12 @@ def _calibrate(args) -> int:
     else:
         table = _read_history(args.history)
         target = SpeedHistory(times=table[:, 0], speeds=table[:, 1])
-    options = dict(case=args.case) | ({"t_end": args.t_end} if args.t_end is not None else {})
+    from jaxpd.cases import CASES
+
+    takes_case = "case" in inspect.signature(CASES[args.name]).parameters
+    options = (dict(case=args.case) if takes_case else {}) | ({"t_end": args.t_end} if args.t_end is not None else {})
     sim = get_case(args.name, **options)
+    require(len(sim.cracks) > 0, f"case {args.name} tracks no pre-crack: calibrate fits crack speeds, so it needs one")
     start = args.start if args.start is not None else float(sim.model.parameters()[args.parameter])
     result = calibrate(sim, target, parameter=args.parameter, start=start, steps=args.steps,
                        learning_rate=args.learning_rate)

@@ -90,6 +90,14 @@ def test_cli_refuses_a_bad_problem_file_in_one_line(tmp_path, capsys):
     assert rc == 2 and "a problem file holds the run's settings: drop --dx" in err
 
 
+def test_cli_refuses_options_a_case_does_not_take(tmp_path, capsys):
+    for args, words in ((["run", "hole_plate", "--case", "2"], "case hole_plate has no option --case"),
+                        (["sweep", "delta", "hole_plate", "--cpu-devices", "1"], "case hole_plate has no option 'case'"),
+                        (["calibrate", "hole_plate", "--mean-speed", "1000"], "case hole_plate tracks no pre-crack")):
+        rc, _, err = cli(capsys, *args, "--out", tmp_path / "x.h5") if args[0] != "calibrate" else cli(capsys, *args)
+        assert rc == 2 and words in err and len(err.strip().splitlines()) == 1, err
+
+
 def test_toml_round_trip_is_exact(tmp_path):
     problem = Problem.from_dict(_spec(references={"branch_x_m": [{"label": "mine", "value": 0.1 + 0.2}]}))
     path = write_problem(problem, tmp_path / "p.toml")
