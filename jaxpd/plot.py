@@ -26,7 +26,7 @@ from jaxpd.checks import require
 from jaxpd.io.hdf5 import RunData, read
 from jaxpd.io.output import check_output
 from jaxpd.model import REGIONS
-from jaxpd.observe import CrackHistory, crack_history
+from jaxpd.observe import TIP_THRESHOLD, CrackHistory, crack_history
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -277,7 +277,8 @@ def _draw_damage(ax: Axes, data: RunData, dump: int) -> None:
     la = data.lattice
     xe = (la.origin[0] + np.arange(la.nx + 1) * la.dx) * _MM
     ye = (la.origin[1] + np.arange(la.ny + 1) * la.dx) * _MM
-    mesh = ax.pcolormesh(xe, ye, data.damage[dump], vmin=0, vmax=1, cmap="inferno", shading="flat")
+    field = np.ma.masked_where(data.region == REGIONS["outside"], data.damage[dump])  # holes left blank
+    mesh = ax.pcolormesh(xe, ye, field, vmin=0, vmax=1, cmap="inferno", shading="flat")
     _colorbar(ax, mesh, "damage φ")
     _zones(ax, data, data.damage[dump])
     _plate(ax, data, "c")
@@ -287,8 +288,8 @@ def _draw_damage(ax: Axes, data: RunData, dump: int) -> None:
 def damage_map(data, dump: int = -1, ax: Axes | None = None, out=None) -> Figure:
     """Damage φ (0..1) of dump ``dump`` on the plate (mm), pre-cracks and zone outlines.
 
-    The field is a pcolormesh with one cell per node, ``(ny, nx)``; the zones Ω1 (PD), Ω2
-    (coupling) and Ω3 (XFE) of a coupled model are outlined and labelled.
+    The field is a pcolormesh with one cell per node, ``(ny, nx)``, blank outside the body (a
+    hole); the zones Ω1 (PD), Ω2 (coupling) and Ω3 (XFE) of a coupled model are outlined and labelled.
     """
     data = _load(data)
     n = len(data.times)
@@ -327,6 +328,16 @@ def _draw_path(ax: Axes, data: RunData, histories: list[CrackHistory], title: st
     ax.add_patch(Rectangle((la.origin[0] * _MM, la.origin[1] * _MM), la.length * _MM, la.height * _MM,
                            fill=False, color="k", lw=1))
     _plate(ax, data, "k")
+    if not histories:  # nothing tracked (no pre-crack): the cracked nodes, by when they cracked
+        cracked = data.damage >= TIP_THRESHOLD
+        first = np.where(cracked.any(axis=0), np.argmax(cracked, axis=0), -1)
+        x, y = la.coordinates()
+        ax.scatter(x[first >= 0] * _MM, y[first >= 0] * _MM, c=data.times[first[first >= 0]] * _US, s=6, marker="s",
+                   vmin=data.times[0] * _US, vmax=data.times[-1] * _US, cmap="viridis", label="cracked nodes (φ ≥ "
+                   f"{TIP_THRESHOLD:g})")
+        title = f"{title}: cracked nodes (no tracked pre-crack)"
+        if (first >= 0).any():
+            _colorbar(ax, ax.collections[-1], "t cracked (µs)")
     for k, h in enumerate(histories):
         tips = np.concatenate(h.tips)
         times = np.concatenate([np.full(len(p), t) for t, p in zip(h.times, h.tips)])
@@ -366,6 +377,9 @@ def _draw_speed(ax: Axes, histories: list[CrackHistory], refs: dict, rayleigh: f
         ax.axhline(rayleigh, color="tab:red", ls=":", lw=1.2, label=f"$c_R$ = {rayleigh:.0f} m/s")
     ax.set(xlabel="t (µs)", ylabel="crack speed (m/s)", title="crack speed")
     ax.set_ylim(bottom=0)
+    if not histories:
+        ax.text(0.5, 0.5, "no tracked pre-crack: no crack speed", transform=ax.transAxes, ha="center", va="center",
+                fontsize=9, color="0.3")
     if ax.lines:
         ax.legend(fontsize=7, loc="best")
 

@@ -484,3 +484,25 @@ def test_convergence_references(branching_like, coupled_file, tmp_path):
     assert axes[0].get_title().split("\n")[0] == "convergence in δ" and "per run: δ = 8, 4 mm" in axes[0].get_title()
     with pytest.raises(ValueError, match="horizon"):
         plot.convergence([coupled_file])
+
+
+def test_run_without_pre_crack_shows_its_hole_and_cracked_nodes(tmp_path):
+    """A hole (region "outside") is left blank; with no tracked crack the path panel shows the cracked
+    nodes and the speed panel says there is no speed, instead of empty axes."""
+    lattice = Lattice(nx=20, ny=20, dx=1e-3, thickness=1e-3)
+    x, y = lattice.coordinates()
+    hole = np.hypot(x - 10e-3, y - 10e-3) < 4e-3
+    region = np.where(hole, REGIONS["outside"], REGIONS["pd"])
+    writer = DumpWriter(tmp_path / "h.h5", lattice, case="holes", config={}, region=region)
+    for k in range(3):
+        writer.append(k * 1e-6, k, 0, ((np.abs(y - 10e-3) < 1e-3) & ~hole & (np.abs(x - 10e-3) < (4 + k) * 1e-3)) * 0.6)
+    writer.finish({})
+    fig = plot.summary_figure(tmp_path / "h.h5")
+    ax_path = next(a for a in fig.axes if a.get_title().startswith("crack path"))
+    (mesh,) = _artists(fig, QuadMesh)
+    assert np.ma.getmaskarray(mesh.get_array()).reshape(20, 20)[hole].all()
+    assert "no tracked pre-crack" in ax_path.get_title()
+    cracked = [c for c in ax_path.collections if isinstance(c, PathCollection)]
+    assert len(cracked) == 1 and len(cracked[0].get_offsets()) == int(((np.abs(y - 10e-3) < 1e-3) & ~hole
+                                                                       & (np.abs(x - 10e-3) < 6e-3)).sum())
+    assert any("no crack speed" in t.get_text() for a in fig.axes for t in a.texts)

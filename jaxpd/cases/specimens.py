@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 
 from jaxpd.cases.plates import _lattice, _material, _material_spec, _time
+from jaxpd.cases.references import references
 from jaxpd.checks import require, require_choice, require_finite, require_range
 from jaxpd.geometry import Segment
 from jaxpd.problem import Problem, discretise
@@ -58,6 +59,7 @@ def hole_plate(*, dx=1e-3, horizon=4e-3, load=12e6, size=80e-3, hole_radius=10e-
         time=_time(dt, t_end, dump_interval, scheme, allow_unstable),
         sets=sets, loads=_tension(load), no_fail=["grips"],
         model=dict(kind=model, pd_region="pd_box" if model == "coupled" else None, dtype=str(dtype)),
+        references=references("hole_plate", mat, paper_configuration=False),
     ))
     return discretise(problem, config=dict(load_pa=load, hole_radius_m=hole_radius, material=name))
 
@@ -91,6 +93,7 @@ def crack_face_pressure(case: int = 1, *, load=12e6, t_end=46e-6, dt=25e-9, dump
         sets={"faces": {"box": [0.0, 20e-3 - lattice.dx, 50e-3 - 2 * horizon, 20e-3 + lattice.dx]}},
         loads=[{"kind": "pressure", "crack": 0, "value": float(load)}], no_fail=["faces"],
         model=dict(_model(model, lattice, PLATE_INTERFACE_X, (Segment(*map(tuple, notch)),)), dtype=str(dtype)),
+        references=references("crack_face_pressure", mat, paper_configuration=False),
     ))
     return discretise(problem, config=dict(paper_case=case, load_pa=load, material=name))
 
@@ -127,6 +130,7 @@ def inclined_crack(*, angle_deg=45.0, crack_length=20e-3, size=60e-3, dx=0.5e-3,
                                                    tip[1] + 4 * horizon]}),
         loads=_tension(load), no_fail=["grips"],
         model=dict(kind=model, pd_region="tip_box" if model == "coupled" else None, dtype=str(dtype)),
+        references=references("inclined_crack", mat, paper_configuration=False),
     ))
     return discretise(problem, config=dict(angle_deg=angle_deg, crack_length_m=crack_length, load_pa=load,
                                            material=name))

@@ -34,12 +34,12 @@ def damage_areas(damage, lattice, cracks) -> tuple[float, float]:
 
 
 def _damage_summary(damage, lattice, cracks) -> dict:
-    """``damaged_area_m2``, ``untracked_damage_m2`` (:func:`damage_areas`) and, when the untracked
-    area exceeds :data:`UNTRACKED_WARNING_FRACTION` of the plate, ``warnings``."""
+    """``damaged_area_m2``, ``untracked_damage_m2`` (:func:`damage_areas`) and, when cracks are
+    tracked and the untracked area exceeds :data:`UNTRACKED_WARNING_FRACTION` of the plate, ``warnings``."""
     grown, untracked = damage_areas(damage, lattice, cracks)
     out = dict(damaged_area_m2=grown, untracked_damage_m2=untracked)
     plate = lattice.length * lattice.height
-    if untracked > UNTRACKED_WARNING_FRACTION * plate:
+    if cracks and untracked > UNTRACKED_WARNING_FRACTION * plate:  # with none tracked, all damage is untracked
         out["warnings"] = [f"{untracked * 1e6:.4g} mm² ({100 * untracked / plate:.3g} % of the plate) cracked away "
                            "from the tracked crack(s): the tips, branch point and speeds describe only the crack(s) "
                            "grown from the pre-crack tip(s)"]
