@@ -296,12 +296,14 @@ def _run(args) -> int:
 
 def _check(args) -> int:
     from jaxpd.io.output import check_output
+    from jaxpd.model import REGIONS
 
     if args.plot is not None:
         check_output(args.plot, overwrite=args.overwrite, inputs=[args.file], what="image file")
     sim = _problem_simulation(argparse.Namespace(model=args.model, dtype=None), args.file)
     counts = dict(problem=sim.name, model=sim.config["model"], nodes=int(sim.lattice.n_nodes),
                   body_nodes=int(sim.config.get("n_body_nodes", sim.lattice.n_nodes)), **sim.model.counts(),
+                  **{f"nodes_{name}": int((sim.model.region() == rid).sum()) for name, rid in REGIONS.items()},
                   lattice=f"{sim.lattice.nx} x {sim.lattice.ny}, dx = {sim.lattice.dx:g} m",
                   stable_dt_s=sim.model.stable_dt(), dt_s=sim.dt, n_steps=sim.n_steps, dump_every=sim.dump_every)
     if args.plot is not None:

@@ -132,6 +132,7 @@ def test_check_prints_counts_and_draws(tmp_path, capsys):
     counts = json.loads(out)
     assert counts["model"] == "coupled" and counts["n_xfe_nodes"] == 6 * 12 and counts["n_pd_nodes"] == 24 * 12
     assert counts["stable_dt_s"] > 25e-9 and counts["n_bonds"] > 0
+    assert counts["nodes_coupling_xfe"] == 12 and counts["nodes_coupling_pd"] == 3 * 12  # one XFE column; δ = 3Δx
     assert (tmp_path / "c.png").read_bytes()[:4] == b"\x89PNG"
 
 
