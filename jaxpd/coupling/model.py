@@ -211,6 +211,12 @@ def _corners(mask: np.ndarray) -> np.ndarray:
     return np.stack([mask[:-1, :-1], mask[:-1, 1:], mask[1:, 1:], mask[1:, :-1]])
 
 
+def xfe_elements(body: np.ndarray, pd_nodes: np.ndarray) -> np.ndarray:
+    """``(ny - 1, nx - 1)`` bool: the XFE elements of a coupled model, the Q4 elements with all four
+    corners in the ``body`` and at least one corner not in ``pd_nodes`` (both ``(ny, nx)`` bool)."""
+    return _corners(body).all(axis=0) & _corners(body & ~pd_nodes).any(axis=0)
+
+
 def _kinds(pd_nodes, xfe_nodes, coupling_elements, bonded_to_xfe) -> np.ndarray:
     """Region ids: coupling XFE = XFE corners of coupling elements, coupling PD = PD nodes bonded to an XFE node."""
     kinds = np.full(pd_nodes.shape, REGIONS["pd"], np.int8)
@@ -257,12 +263,11 @@ def build_coupled_model(
     require_shape("exists", body, lattice.shape)
     pd_nodes = _pd_nodes(lattice, pd_region, body)
     xfe_nodes = body & ~pd_nodes
-    corners_in_body = _corners(body).all(axis=0)
-    xfe_elements = corners_in_body & _corners(xfe_nodes).any(axis=0)
-    coupling_elements = xfe_elements & _corners(pd_nodes).any(axis=0)
+    xfe_mask = xfe_elements(body, pd_nodes)
+    coupling_elements = xfe_mask & _corners(pd_nodes).any(axis=0)
     m = int(math.ceil(horizon / lattice.dx - 1e-9))
-    require(pd_nodes.sum() > 0 and xfe_elements.sum() >= 1,
-            f"pd_region must leave both PD nodes ({int(pd_nodes.sum())}) and XFE elements ({int(xfe_elements.sum())})")
+    require(pd_nodes.sum() > 0 and xfe_mask.sum() >= 1,
+            f"pd_region must leave both PD nodes ({int(pd_nodes.sum())}) and XFE elements ({int(xfe_mask.sum())})")
     shape = (2,) + lattice.shape
     # PD: the window of PD nodes and the XFE nodes they bond to
     pd_window = _bounds(pd_nodes, m, lattice.shape)
@@ -282,10 +287,10 @@ def build_coupled_model(
     if s_c is not None:
         pd, material = pd.with_parameters(material, s_c=s_c)
     # XFE: the elements with an XFE corner, on the window of their corners
-    xr0, xr1, xc0, xc1 = _bounds(xfe_elements, 0, xfe_elements.shape)
+    xr0, xr1, xc0, xc1 = _bounds(xfe_mask, 0, xfe_mask.shape)
     xfe_window = (xr0, xr1 + 1, xc0, xc1 + 1)
     xfe_lattice = _window(lattice, (xr0, xr1 + 1), (xc0, xc1 + 1))
-    layout = classify(xfe_lattice, xfe_elements[xr0:xr1, xc0:xc1], list(cracks))
+    layout = classify(xfe_lattice, xfe_mask[xr0:xr1, xc0:xc1], list(cracks))
     enrichment = build_enrichment(layout, material, dtype=dtype)
     k_e = jnp.asarray(jax.jit(q4_stiffness, static_argnums=4)(material.E, material.nu, lattice.dx, material.thickness,
                                                                True), dtype)

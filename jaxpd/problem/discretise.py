@@ -8,11 +8,12 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from jaxpd.checks import require, require_choice
+from jaxpd.checks import require
 from jaxpd.coupling import build_coupled_model
+from jaxpd.coupling.model import xfe_elements
 from jaxpd.pd import build_model
 from jaxpd.problem.layout import Layout, layout
-from jaxpd.problem.spec import MODEL_KINDS, Problem
+from jaxpd.problem.spec import Problem
 from jaxpd.run import Simulation, make_simulation
 from jaxpd.schedule import Schedule, TimeTable
 from jaxpd.xfem.model import build_xfem_model
@@ -60,9 +61,7 @@ def _require_tips_in_pd(lay: Layout, pd_nodes: np.ndarray) -> None:
     (outside every element) are not tips."""
     la = lay.lattice
     x, y = la.coordinates()
-    body, xfe = lay.body, lay.body & ~pd_nodes
-    elements = (body[:-1, :-1] & body[:-1, 1:] & body[1:, 1:] & body[1:, :-1]
-                & (xfe[:-1, :-1] | xfe[:-1, 1:] | xfe[1:, 1:] | xfe[1:, :-1]))
+    elements = xfe_elements(lay.body, pd_nodes)
     tol = 1e-9 * la.dx
     for k, segments in enumerate(lay.cracks):
         points = [segments[0].start] + [s.end for s in segments]
@@ -91,8 +90,7 @@ def discretise(problem: Problem, model: str | None = None, pd_region=None, *, dt
     overrides = {k: v for k, v in (("kind", model), ("pd_region", pd_region), ("dtype", dtype)) if v is not None}
     if overrides:
         problem = problem.replace(model=overrides)
-    kind = problem.spec["model"]["kind"]
-    require_choice("model", kind, MODEL_KINDS)
+    kind = problem.spec["model"]["kind"]  # checked by Problem.from_dict
     dtype = problem.spec["model"]["dtype"]
     lay = layout(problem)
     common = _common(lay, problem, dtype)
