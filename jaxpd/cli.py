@@ -201,11 +201,25 @@ def _print_summary(summary: dict, as_json: bool) -> None:
         print(f"{key:>{width}}: {value}")
 
 
+def _given(args, *base: str) -> list[str]:
+    """The ``jaxpd run`` options (dest names) that ``args`` sets away from their defaults, next to
+    the command line ``run *base``."""
+    plain = vars(_parser().parse_args(["run", *base]))
+    return [key for key, value in vars(args).items() if value != plain[key]]
+
+
+def _flag(key: str) -> str:
+    return "CASE" if key == "name" else "--" + key.replace("_", "-")
+
+
 def _resume_conflicts(args) -> list[str]:
     """The options of ``jaxpd run`` given besides ``--resume`` that it cannot honour."""
-    plain = vars(_parser().parse_args(["run", "--resume", args.resume]))
-    return [("CASE" if key == "name" else "--" + key.replace("_", "-"))
-            for key, value in vars(args).items() if key not in ("quiet", "json") and value != plain[key]]
+    return [_flag(k) for k in _given(args, "--resume", args.resume) if k not in ("quiet", "json")]
+
+
+#: The ``jaxpd run`` options that are options of a built-in case function.
+CASE_OPTIONS = ("case", "dtype", "partial_volume", "allow_unstable", "scheme", "model", "dx", "horizon", "load",
+                "t_end", "dt", "dump_interval")
 
 
 def _is_problem_file(name: str) -> bool:
@@ -214,26 +228,27 @@ def _is_problem_file(name: str) -> bool:
 
 def _file_conflicts(args) -> list[str]:
     """The case options given with a problem file (which holds them itself)."""
-    plain = vars(_parser().parse_args(["run", args.name]))
-    keep = ("quiet", "json", "out", "overwrite", "save_fields", "checkpoint_every", "model", "dtype", "name")
-    return ["--" + key.replace("_", "-") for key, value in vars(args).items() if key not in keep and value != plain[key]]
+    keep = ("quiet", "json", "out", "overwrite", "save_fields", "checkpoint_every", "model", "dtype")
+    return [_flag(k) for k in _given(args, args.name) if k not in keep]
 
 
 def _case_simulation(args):
-    """The simulation of the built-in case ``args.name`` with the command's options."""
+    """The simulation of the built-in case ``args.name`` with the command's options (64-bit JAX
+    switched on for ``--dtype float64``)."""
+    import jax
+
     from jaxpd.cases import CASES, get_case
     from jaxpd.checks import require_choice
 
     require_choice("CASE", args.name, tuple(sorted(CASES)))
     accepted = inspect.signature(CASES[args.name]).parameters
-    plain = vars(_parser().parse_args(["run", args.name]))
     options = {}
-    for key in ("case", "dtype", "partial_volume", "allow_unstable", "scheme", "model", "dx", "horizon", "load",
-                "t_end", "dt", "dump_interval"):
-        value = getattr(args, key)
-        if value != plain[key]:
-            require(key in accepted, f"case {args.name} has no option --{key.replace('_', '-')}")
-            options[key] = value
+    for key in _given(args, args.name):
+        if key in CASE_OPTIONS:
+            require(key in accepted, f"case {args.name} has no option {_flag(key)}")
+            options[key] = getattr(args, key)
+    if args.dtype == "float64":
+        jax.config.update("jax_enable_x64", True)
     return get_case(args.name, **options)
 
 
@@ -285,8 +300,6 @@ def _run(args) -> int:
         print(write_problem(Problem.from_dict(sim.config["problem"]), args.write_problem, overwrite=args.overwrite))
         return 0
     out = check_output(args.out or f"jaxpd_{stem}.h5", overwrite=args.overwrite)
-    if args.dtype == "float64":
-        jax.config.update("jax_enable_x64", True)
     sim = _problem_simulation(args, args.name) if problem_file else _case_simulation(args)
     return _finish(lambda: run(sim, out, save_fields=args.save_fields,
                                progress=None if not args.quiet else False, checkpoint_every=args.checkpoint_every,

@@ -211,3 +211,16 @@ def test_crack_face_pressure_pushes_the_faces_apart():
     np.testing.assert_allclose(above.sum(), 4e6 * 10e-3 * 1e-3, rtol=1e-12)  # p L h on each face
     np.testing.assert_allclose(below.sum(), -4e6 * 10e-3 * 1e-3, rtol=1e-12)
     assert np.all(above[:10] > 0) and np.all(above[10:] == 0) and np.abs(fy).sum() == pytest.approx(2 * above.sum())
+
+
+@pytest.mark.slow
+def test_write_problem_of_a_float64_case_in_a_fresh_process(tmp_path):
+    """``--write-problem`` builds the case first: ``--dtype float64`` must switch 64-bit JAX on itself."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "b64.toml"
+    done = subprocess.run([sys.executable, "-m", "jaxpd.cli", "run", "branching", "--dtype", "float64", "--t-end",
+                           "1e-7", "--write-problem", str(path)], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert read_problem(path).spec["model"]["dtype"] == "float64"
