@@ -27,6 +27,7 @@ from jaxpd.cases import inclined_crack as inclined_crack
 from jaxpd.cases import kalthoff_winkler as kalthoff_winkler
 from jaxpd.cases import m_study as m_study
 from jaxpd.cases import parameter_study as parameter_study
+from jaxpd.compile_cache import enable_compile_cache as enable_compile_cache
 from jaxpd.coupling import CoupledModel as CoupledModel
 from jaxpd.coupling import build_coupled_model as build_coupled_model
 from jaxpd.geometry import Lattice as Lattice

@@ -17,6 +17,7 @@ import sys
 import warnings
 
 from jaxpd.checks import JaxpdWarning, require
+from jaxpd.compile_cache import cache_disabled_by_env, enable_compile_cache
 from jaxpd.run.runner import MAX_CHECKPOINT_EVERY
 
 EXIT_USAGE = 2
@@ -86,6 +87,10 @@ def _parser() -> argparse.ArgumentParser:
     from jaxpd.cases import CASES, HORIZONS
 
     p = _Parser(prog="jaxpd", description="XFEM/peridynamics dynamic fracture simulator (SI units).")
+    p.add_argument("--no-compile-cache", action="store_true",
+                   help="do not keep compiled programs on disk (default: they are kept in $JAXPD_COMPILE_CACHE, "
+                   "else ~/.cache/jaxpd/xla, so a second run of the same shapes skips XLA's compile; "
+                   "JAXPD_COMPILE_CACHE=off also turns it off)")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     r = sub.add_parser("run", help="run a built-in case or a problem file and write an HDF5 file", epilog=(
         "branching and crack_speed load the top and bottom edges and, as the paper does, keep the bonds within "
@@ -555,6 +560,8 @@ def main(argv=None) -> int:
         warnings.simplefilter("always", JaxpdWarning)
         warnings.showwarning = _one_line_warnings(warnings.showwarning)
         try:
+            if not (args.no_compile_cache or cache_disabled_by_env()):
+                enable_compile_cache()
             return COMMANDS[args.command](args)
         except (ValueError, OSError) as err:
             print(f"jaxpd: error: {err}", file=sys.stderr)

@@ -101,3 +101,31 @@ def test_calibrate_command(tmp_path, capsys):
     assert result["parameter"] == "G_c" and result["n_steps"] == 2 and result["value"] > 0
     bad = cli(capsys, "calibrate", "crack_speed", "--history", str(tmp_path / "missing.csv"))
     assert bad.returncode == 2 and "--history file" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_compile_cache_is_on_for_the_command_and_can_be_turned_off(tmp_path, capsys, monkeypatch):
+    """A ``jaxpd`` process stores its compiled programs in $JAXPD_COMPILE_CACHE; a second process
+    loads them (its output is the same) and ``--no-compile-cache`` stores none."""
+    import os
+    import subprocess
+    import sys
+
+    cache = tmp_path / "cache"
+    env = dict(os.environ, JAXPD_COMPILE_CACHE=str(cache))
+    run = ["run", "branching", "--case", "1", "--t-end", "2e-6", "--quiet", "--json"]
+    first = subprocess.run([sys.executable, "-m", "jaxpd.cli", *run, "--out", str(tmp_path / "a.h5")], env=env,
+                           capture_output=True, text=True)
+    assert first.returncode == 0, first.stderr
+    entries = sorted(p.name for p in cache.iterdir())
+    assert len(entries) >= 3  # the stepping loop and the dump's small programs
+    second = subprocess.run([sys.executable, "-m", "jaxpd.cli", *run, "--out", str(tmp_path / "b.h5")], env=env,
+                            capture_output=True, text=True)
+    assert second.returncode == 0, second.stderr
+    assert sorted(p.name for p in cache.iterdir()) == entries  # nothing new: all loaded
+    np.testing.assert_array_equal(jaxpd.read(tmp_path / "a.h5").damage, jaxpd.read(tmp_path / "b.h5").damage)
+    other = tmp_path / "other"
+    monkeypatch.setenv("JAXPD_COMPILE_CACHE", str(other))
+    off = cli(capsys, "--no-compile-cache", *run, "--out", str(tmp_path / "c.h5"))
+    assert off.returncode == 0, off.stderr
+    assert not other.exists()

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -23,6 +24,18 @@ from jaxpd.checks import require, require_choice, require_positive
 from jaxpd.geometry import Lattice, Segment
 
 PARTIAL_VOLUME = ("full", "linear", "exact")
+
+#: The most bond offsets one XLA pass sums. XLA's CPU fusion emitter makes one fusion over many
+#: more offsets (40 at δ/Δx = 5) about 8× slower per bond (docs/performance.md), so the offsets
+#: are summed in balanced passes of at most this many, each its own computation.
+MAX_OFFSETS_PER_PASS = 24
+
+
+def offset_passes(n_offsets: int, most: int = MAX_OFFSETS_PER_PASS) -> tuple[range, ...]:
+    """Consecutive offset ranges of balanced sizes, at most ``most`` each, covering ``n_offsets``."""
+    n_passes = max(1, -(-n_offsets // most))
+    edges = [round(k * n_offsets / n_passes) for k in range(n_passes + 1)]
+    return tuple(range(a, b) for a, b in zip(edges[:-1], edges[1:]))
 
 
 def _volume_factor(length: np.ndarray, horizon: float, dx: float, mode: str) -> np.ndarray:
@@ -90,6 +103,38 @@ class BondFamily(eqx.Module):
     def n_offsets(self) -> int:
         return len(self.offsets)
 
+    def fold(self, step, carry, outputs=None):
+        """Fold ``carry, y_n = step(n, carry)`` over the offsets in order; returns ``(carry, ys)``,
+        ``ys`` the ``y_n`` stacked over offsets (None when ``step`` returns None for ``y_n``).
+
+        The offsets go in :func:`offset_passes`; with more than one pass each runs as a
+        ``lax.cond`` branch, which keeps its fusion apart from the others' (XLA inlines nested
+        jits and drops optimisation barriers on the CPU). The condition, a positive bond
+        length, always holds; the other branch returns ``carry`` and, for ``ys``, the slices of
+        ``outputs`` (an ``(n_off, ...)`` pytree, e.g. the history a step would have replaced).
+        The arithmetic and its order are those of one loop over the offsets.
+        """
+        passes = offset_passes(self.n_offsets)
+
+        def run(carry, offsets):
+            ys = []
+            for n in offsets:
+                carry, y = step(n, carry)
+                ys.append(y)
+            return carry, (None if ys[0] is None else jax.tree.map(lambda *a: jnp.stack(a), *ys))
+
+        if len(passes) == 1:
+            return run(carry, passes[0])
+        always = self.length[0] > 0
+        done = []
+        for offsets in passes:
+            def keep(carry, offsets=offsets):
+                kept = None if outputs is None else jax.tree.map(lambda a: a[offsets.start:offsets.stop], outputs)
+                return carry, kept
+            carry, ys = jax.lax.cond(always, lambda c, offsets=offsets: run(c, offsets), keep, carry)
+            done.append(ys)
+        return carry, (None if done[0] is None else jax.tree.map(lambda *a: jnp.concatenate(a), *done))
+
     def interior(self, field: jnp.ndarray, di: int = 0, dj: int = 0) -> jnp.ndarray:
         """The ``(..., ny, nx)`` window of an extended-grid field, shifted by ``(di, dj)``."""
         p = self.halo
@@ -142,10 +187,12 @@ class BondFamily(eqx.Module):
     def count(self, weights: jnp.ndarray) -> jnp.ndarray:
         """Sum over both ends of per-bond weights ``(n_off, ny+2P, nx+2P)``, per node ``(ny, nx)``."""
         w = weights.astype(self.stiffness.dtype)
-        total = 0.0
-        for n, (di, dj) in enumerate(self.offsets):
-            total = total + self.interior(w[n]) + self.reaction(w[n], di, dj)
-        return total
+
+        def add(n, total):
+            di, dj = self.offsets[n]
+            return total + self.interior(w[n]) + self.reaction(w[n], di, dj), None
+
+        return self.fold(add, jnp.zeros_like(self.interior(w[0])))[0]
 
 
 def build_family(

@@ -69,27 +69,29 @@ class PDForce(eqx.Module):
     def _forces(self, u, history, update: bool):
         b = self.bonds
         up = b.pad(u)
-        force = jnp.zeros_like(u)
-        new_history = []
-        for n, (di, dj) in enumerate(b.offsets):
+
+        def bond(n, force):
+            di, dj = b.offsets[n]
             s = b.stretch(up, n)
             h = self.rule.update(history[n], s, self.s_c, b.breakable[n]) if update else history[n]
             w = self.rule.weight(h, self.s_c, u.dtype)
-            new_history.append(h)
             f = (b.stiffness[n] * s * w)[None] * b.unit[n][:, None, None]
-            force = force + b.interior(f) - b.reaction(f, di, dj)
-        return force * self.rows, (jnp.stack(new_history) if update else history)
+            return force + b.interior(f) - b.reaction(f, di, dj), (h if update else None)
+
+        force, new_history = b.fold(bond, jnp.zeros_like(u), history if update else None)
+        return force * self.rows, (new_history if update else history)
 
     def energy(self, u: jnp.ndarray, history: jnp.ndarray) -> jnp.ndarray:
         """Elastic energy ½ Σ_bonds c0 V_k V_j β s² |ξ| (J) of the intact bonds (no breaking)."""
         b = self.bonds
         up = b.pad(u)
-        total = jnp.zeros((), u.dtype)
-        for n in range(b.n_offsets):
+
+        def bond(n, total):
             s = b.stretch(up, n)
             w = self.rule.weight(history[n], self.s_c, u.dtype)
-            total = total + 0.5 * b.stiffness[n] * b.length[n] * jnp.sum(w * s * s)
-        return total
+            return total + 0.5 * b.stiffness[n] * b.length[n] * jnp.sum(w * s * s), None
+
+        return b.fold(bond, jnp.zeros((), u.dtype))[0]
 
     def weights(self, history: jnp.ndarray) -> jnp.ndarray:
         """Bond weights μ ``(n_off, ny+2P, nx+2P)``, zero outside the family (one elementwise pass
@@ -108,8 +110,12 @@ class PDForce(eqx.Module):
         reverse-mode memory of the observable at a few bond arrays.
         """
         b = self.bonds
-        intact = 0.0
-        for w, (di, dj) in zip(jnp.split(self.weights(history), b.n_offsets), b.offsets):
-            intact = intact + b.interior(w[0]) + b.reaction(w[0], di, dj)
+        parts = jnp.split(self.weights(history), b.n_offsets)
+
+        def bond(n, intact):
+            di, dj = b.offsets[n]
+            return intact + b.interior(parts[n][0]) + b.reaction(parts[n][0], di, dj), None
+
+        intact = b.fold(bond, jnp.zeros_like(b.interior(parts[0][0])))[0]
         n_family = b.n_family()
         return jnp.where(n_family > 0, 1.0 - intact / jnp.maximum(n_family, 1), 0.0)
