@@ -323,8 +323,8 @@ def build_coupled_model(
     )
     history = rule.initial(intact, dtype)
     pd_dt = family.stable_dt(float(material.rho) * lattice.volume)
-    key_u, key_a = jax.random.split(jax.random.PRNGKey(0))
-    x0 = blocks(np.asarray(jax.random.normal(key_u, shape, dtype)), jax.random.normal(key_a, zeros_a.shape, dtype))
+    rng = np.random.default_rng(0)  # a random start holds the highest mode (host numbers: nothing to compile)
+    x0 = blocks(rng.standard_normal(shape), jnp.asarray(rng.standard_normal(zeros_a.shape), dtype))
     power_dt = float(jax.jit(lambda x, mdl: critical_time_step(lambda d: mdl.stiffness(d, history), mdl.mass, x,
                                                                 power_iterations))(x0, model))
     return dataclasses.replace(model, critical_dt=np.asarray(min(pd_dt, 0.95 * power_dt))), history

@@ -18,7 +18,8 @@ def max_eigenvalue(apply_k: Callable, mass, x0, n_iter: int = 2000) -> jnp.ndarr
       dofs with zero mass are left out.
     - ``x0``: starting pytree (random, so it contains the highest mode); ``n_iter``: iterations.
 
-    The Rayleigh quotient approaches λ_max from below, so the step derived from it is an upper
+    Returns the Rayleigh quotient xᵀ(M^-1/2 K M^-1/2)x of the ``n_iter + 1``-th normalised
+    iterate. It approaches λ_max from below, so the step derived from it is an upper
     estimate; the error falls like 1/n_iter when the top of the spectrum is dense.
     """
     def inv_sqrt(m, x):
@@ -36,11 +37,14 @@ def max_eigenvalue(apply_k: Callable, mass, x0, n_iter: int = 2000) -> jnp.ndarr
         norm = jnp.sqrt(dot(x, x))
         return jax.tree.map(lambda a: a / norm, x)
 
-    def body(_, x):
-        return normalise(op(x))
+    def body(_, carry):  # the operator appears once in the program: its compile dominates the cost
+        x, _ = carry
+        y = op(x)
+        return normalise(y), dot(x, y)
 
-    x = jax.lax.fori_loop(0, n_iter, body, normalise(op(x0)))
-    return dot(x, op(x))
+    start = normalise(x0)
+    _, rayleigh = jax.lax.fori_loop(0, n_iter + 2, body, (start, dot(start, start)))
+    return rayleigh
 
 
 def critical_time_step(apply_k: Callable, mass, x0, n_iter: int = 2000) -> jnp.ndarray:
