@@ -8,7 +8,8 @@ and peak RSS are honest.
 
 - ``--horizon-ratios 2 3 4 5 6 8``: δ = ratio × Δx on the case's lattice (Δx = 0.25 mm for
   case 3), one row per ratio and dtype.
-- ``--dx 0.125e-3 62.5e-6``: the same plate refined (node count 4× per halving), δ = ratio × Δx.
+- ``--dx 0.125e-3 62.5e-6``: the same plate refined (node count 4× per halving), δ = ratio × Δx,
+  Δt = 25 ns × Δx / 0.25 mm below Δx = 0.25 mm (the stable step shrinks with Δx).
 
     python scripts/bench_pd.py [--case 3] [--steps 1840] [--repeats 3] [--dtypes float32 float64]
                                [--horizon-ratios 4] [--dx DX ...]
@@ -32,8 +33,9 @@ if dtype == "float64":
 import jaxpd
 from jaxpd.cases import HORIZONS
 dx = HORIZONS[case] / 4 if dx == "case" else float(dx)
+dt = 25e-9 * min(1.0, dx / 0.25e-3)  # the stable step shrinks with the refined lattice
 t0 = time.perf_counter()
-sim = jaxpd.branching(case, dtype=dtype, dx=dx, horizon=ratio * dx, t_end=steps * 25e-9)
+sim = jaxpd.branching(case, dtype=dtype, dx=dx, horizon=ratio * dx, dt=dt, t_end=steps * dt)
 t_build = time.perf_counter() - t0
 model, state = sim.model, sim.state
 t1 = time.perf_counter()

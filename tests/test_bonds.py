@@ -61,3 +61,41 @@ def test_segment_crossing():
     p = np.array([[0.5, -0.5], [0.5, 0.5], [1.5, -0.5]])
     q = np.array([[0.5, 0.5], [0.6, 0.9], [1.5, 0.5]])
     assert seg.crosses(p, q).tolist() == [True, False, False]
+
+
+def test_offset_passes_cover_the_offsets_in_balanced_order():
+    from jaxpd.pd.bonds import offset_passes
+
+    for n in (1, 6, 24, 25, 40, 56, 98):
+        passes = offset_passes(n, 24)
+        assert [k for p in passes for k in p] == list(range(n))
+        assert max(len(p) for p in passes) <= 24 and max(len(p) for p in passes) - min(len(p) for p in passes) <= 1
+    assert len(offset_passes(24, 24)) == 1 and len(offset_passes(40, 24)) == 2
+
+
+def test_force_in_passes_is_bitwise_the_one_loop_sum(x64, monkeypatch):
+    """At δ/Δx = 5 (40 offsets: two passes, each a ``lax.cond`` branch) the force, the new bond
+    history, the energy and the damage are bit for bit those of one pass over all offsets."""
+    import jax
+    import jax.numpy as jnp
+
+    import jaxpd.pd.bonds as bonds
+
+    sim = jaxpd.branching(1, dtype="float64", dx=1e-3, horizon=5e-3)
+    pd, history = sim.model.pd, sim.state.bonds
+    assert pd.bonds.n_offsets == 40
+    u = jax.random.normal(jax.random.PRNGKey(1), (2,) + sim.lattice.shape, jnp.float64) * 3e-3 * sim.lattice.dx
+
+    def program():  # a new function object per trace: JAX caches traces by function
+        def everything(pd, u, history):
+            force, new = pd(u, history)
+            return force, new, pd.energy(u, history), pd.damage(new)
+        return everything
+
+    assert "cond" in str(jax.make_jaxpr(program())(pd, u, history))
+    results = jax.jit(program())(pd, u, history)
+    assert int(np.sum(np.asarray(history) & ~np.asarray(results[1]))) > 0  # the load breaks bonds
+    monkeypatch.setattr(bonds, "MAX_OFFSETS_PER_PASS", 1000)
+    assert "cond" not in str(jax.make_jaxpr(program())(pd, u, history))
+    for a, b in zip(results, jax.jit(program())(pd, u, history)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

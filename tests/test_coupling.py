@@ -136,6 +136,19 @@ def test_branching_coupled_matches_paper_and_pure_pd(case):
     assert s["scheme"] == "explicit" and s["n_xfe_nodes"] > 0
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("case", [2, 3])
+def test_branching_coupled_float32_is_mirror_symmetric_and_near_float64(case):
+    """float32 coupled branching: the XFE stencil's mirror-symmetric sums keep the two branches a
+    mirror pair (they drifted 11 / 14.5 mm apart before), final tips within 1Δx of float64."""
+    single = case_run("branching", case, "coupled", "float32")
+    double = case_run("branching", case, "coupled", "float64")
+    assert mirror_asymmetry(single.damage[-1]) == 0.0
+    dx = single.simulation.config["dx_m"]
+    for a, b in zip(sorted(single.summary["tip_x_m"]), sorted(double.summary["tip_x_m"])):
+        assert abs(a - b) <= 1.01 * dx
+
+
 @pytest.mark.parametrize("case", [1, 2, pytest.param(3, marks=pytest.mark.slow)])
 @pytest.mark.slow
 def test_soda_lime_coupled_speed(case):

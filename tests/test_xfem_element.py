@@ -93,3 +93,22 @@ def test_standard_force_jits_and_respects_element_mask():
     for a_, (j, i) in enumerate(corners):
         assert np.allclose(np.asarray(f)[:, j, i], fe[2 * a_ : 2 * a_ + 2], rtol=1e-12)
     assert np.count_nonzero(np.asarray(f)) == 8
+
+
+def test_standard_force_of_a_mirrored_field_is_the_mirrored_force_bit_for_bit():
+    """float32: the stencil sums each node's four elements in a mirror-symmetric order with a
+    mirror-symmetric k_e, so mirroring the field about y (or x) mirrors the force exactly."""
+    k_e = jnp.asarray(xfem.q4_stiffness(65e9, 0.2, 0.5e-3, 0.01, True), jnp.float32)
+    sym = np.asarray(xfem.mirror_symmetric(k_e))
+    np.testing.assert_allclose(sym, np.asarray(k_e), rtol=1e-6, atol=1e-6 * float(jnp.abs(k_e).max()))
+    u = jax.random.normal(jax.random.PRNGKey(3), (2, 40, 60), jnp.float32) * 1e-6
+    mask = np.ones((39, 59), bool)
+    mask[5:9, 10:30] = False  # a hole, mirrored below
+    mask[-9:-5, 10:30] = False
+    force = np.asarray(xfem.standard_force(u, k_e, mask))
+    flip_y, flip_x = np.array([1, -1], np.float32)[:, None, None], np.array([-1, 1], np.float32)[:, None, None]
+    assert force.dtype == np.float32
+    np.testing.assert_array_equal(np.asarray(xfem.standard_force(u[:, ::-1] * flip_y, k_e, mask[::-1])),
+                                  force[:, ::-1] * flip_y)
+    np.testing.assert_array_equal(np.asarray(xfem.standard_force(u[:, :, ::-1] * flip_x, k_e, mask[:, ::-1])),
+                                  force[:, :, ::-1] * flip_x)

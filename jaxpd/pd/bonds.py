@@ -26,8 +26,8 @@ from jaxpd.geometry import Lattice, Segment
 PARTIAL_VOLUME = ("full", "linear", "exact")
 
 #: The most bond offsets one XLA pass sums. XLA's CPU fusion emitter makes one fusion over many
-#: more offsets (40 at δ/Δx = 5) about 8× slower per bond (docs/performance.md), so the offsets
-#: are summed in balanced passes of at most this many, each its own computation.
+#: more offsets (40 at δ/Δx = 5) 3–8× slower per bond (docs/performance.md), so the offsets are
+#: summed in balanced passes of at most this many, each its own computation.
 MAX_OFFSETS_PER_PASS = 24
 
 
@@ -103,7 +103,7 @@ class BondFamily(eqx.Module):
     def n_offsets(self) -> int:
         return len(self.offsets)
 
-    def fold(self, step, carry, outputs=None):
+    def fold(self, step, carry, outputs=None) -> tuple[object, object]:
         """Fold ``carry, y_n = step(n, carry)`` over the offsets in order; returns ``(carry, ys)``,
         ``ys`` the ``y_n`` stacked over offsets (None when ``step`` returns None for ``y_n``).
 
@@ -114,7 +114,7 @@ class BondFamily(eqx.Module):
         ``outputs`` (an ``(n_off, ...)`` pytree, e.g. the history a step would have replaced).
         The arithmetic and its order are those of one loop over the offsets.
         """
-        passes = offset_passes(self.n_offsets)
+        passes = offset_passes(self.n_offsets, MAX_OFFSETS_PER_PASS)
 
         def run(carry, offsets):
             ys = []

@@ -8,6 +8,7 @@ from jaxpd.xfem.cut import HEAVISIDE as HEAVISIDE
 from jaxpd.xfem.cut import classify as classify
 from jaxpd.xfem.cut import signed_distance as signed_distance
 from jaxpd.xfem.element import constitutive_matrix as constitutive_matrix
+from jaxpd.xfem.element import mirror_symmetric as mirror_symmetric
 from jaxpd.xfem.element import q4_stiffness as q4_stiffness
 from jaxpd.xfem.element import standard_force as standard_force
 from jaxpd.xfem.enrichment import EnrichedBlock as EnrichedBlock

@@ -68,6 +68,31 @@ def q4_stiffness(E, nu, dx, thickness, plane_stress: bool = True) -> jnp.ndarray
     return weight * jnp.einsum("gki,kl,glj->ij", B, d, B)
 
 
+#: The corner permutations of the mirror images of an element, about a vertical and a horizontal
+#: line (CORNER_OFFSETS order), and the sign each mirror gives the x and y components.
+_MIRRORS = ((np.array([1, 0, 3, 2]), np.array([-1.0, 1.0])), (np.array([3, 2, 1, 0]), np.array([1.0, -1.0])))
+
+
+def mirror_symmetric(k_e: jnp.ndarray) -> jnp.ndarray:
+    """``k_e`` (8, 8) averaged over its images under the two mirrors of the square, as
+    ((k + Pᵧk Pᵧ) + (Pₓk Pₓ + PₓPᵧk PᵧPₓ))/4, which rounds to the same value for every entry and its
+    mirror images: the stencil of a mirror-symmetric plate stays mirror-symmetric bit for bit."""
+    def image(k, mirror):
+        perm, sign = mirror
+        index = (2 * perm[:, None] + np.arange(2)).ravel()
+        flip = np.tile(sign, 4)
+        return k[index][:, index] * flip[:, None] * flip[None, :]
+
+    k_x = image(k_e, _MIRRORS[0])
+    return ((k_e + image(k_e, _MIRRORS[1])) + (k_x + image(k_x, _MIRRORS[1]))) / 4
+
+
+def _mirror_sum(t: list) -> jnp.ndarray:
+    """t₀ + t₁ + t₂ + t₃ over the four corners as (t₀ + t₃) + (t₁ + t₂): each mirror of the square
+    swaps the corners within the pairs or the pairs themselves, so a mirrored node rounds alike."""
+    return (t[0] + t[3]) + (t[1] + t[2])
+
+
 def scatter_corners(f: jnp.ndarray) -> jnp.ndarray:
     """Sum per-element corner values ``f`` (4, C, ny - 1, nx - 1) onto the grid: (C, ny, nx)."""
     pads = [((0, 0), (dj, 1 - dj), (di, 1 - di)) for dj, di in CORNER_OFFSETS]
@@ -91,17 +116,18 @@ def standard_force(u: jnp.ndarray, k_e: jnp.ndarray, element_mask: jnp.ndarray, 
     **Returns** the nodal force (2, ny, nx) (N).
     """
     _, ny, nx = u.shape
-    k4 = k_e.reshape(4, 2, 4, 2).astype(u.dtype)
+    k4 = mirror_symmetric(k_e).reshape(4, 2, 4, 2).astype(u.dtype)
     up = jnp.pad(u, ((0, 0), (1, 1), (1, 1)))
     mp = jnp.pad(element_mask.astype(u.dtype), 1)
-    fx, fy = jnp.zeros((ny, nx), u.dtype), jnp.zeros((ny, nx), u.dtype)
+    per_corner = []
     for a, (ja, ia) in enumerate(CORNER_OFFSETS):
-        acc = [0.0, 0.0]
+        terms = []
         for b, (jb, ib) in enumerate(CORNER_OFFSETS):  # corner b of the element whose corner a is this node
             dj, di = int(jb - ja), int(ib - ia)
             ub = up[:, 1 + dj : 1 + dj + ny, 1 + di : 1 + di + nx]
-            acc = [acc[c] + k4[a, c, b, 0] * ub[0] + k4[a, c, b, 1] * ub[1] for c in range(2)]
+            terms.append([k4[a, c, b, 0] * ub[0] + k4[a, c, b, 1] * ub[1] for c in range(2)])
         present = mp[1 - ja : 1 - ja + ny, 1 - ia : 1 - ia + nx]
-        fx, fy = fx + present * acc[0], fy + present * acc[1]
+        per_corner.append([present * _mirror_sum([t[c] for t in terms]) for c in range(2)])
+    fx, fy = (_mirror_sum([f[c] for f in per_corner]) for c in range(2))
     force = jnp.stack([fx, fy])
     return force if row_active is None else force * row_active.astype(u.dtype)
