@@ -4,7 +4,7 @@ section is written from it, and ``scripts/plot_perf.py`` draws it).
 Rows (each measured here, in this invocation, on this machine):
 
 - ``pd_ratio``: pure-PD throughput (directed bond updates/s) vs δ/Δx = 2…8 on the branching
-  plate at Δx = 0.5 mm, float32 (``bench_pd.py --case 2 --horizon-ratios ...``).
+  plate at Δx = 0.5 mm, float32, 1840 steps, medians of 5 (``bench_pd.py --case 2 --horizon-ratios ...``).
 - ``pd_case3``: ``bench_pd.py`` case 3, float32 and float64.
 - ``pd_nodes``: throughput vs node count (Δx = 0.25 mm … 62.5 µm: 64k to 1M nodes), float32.
 - ``coupled``: ``bench_coupled.py`` case 3 float32: steps-only speed-up and build times.
@@ -15,10 +15,12 @@ Rows (each measured here, in this invocation, on this machine):
 - ``symmetry``: coupled branching float32 cases 2 and 3: the two final tips (a mirror pair about
   y = 20 mm) against float64.
 
+With ``--baseline DIR`` (a checkout of an earlier version), the δ/Δx row is measured for it too.
+
 Prints the JSON object as its last line and, with ``--out FILE.json``, writes it there (refusing
 to replace an existing file).
 
-    python scripts/bench_all.py [--repeats 3] [--quick] [--out perf.json]
+    python scripts/bench_all.py [--repeats 3] [--quick] [--out perf.json] [--baseline DIR]
 """
 
 from __future__ import annotations
@@ -50,10 +52,11 @@ print(json.dumps(dict(case=case, dtype=dtype, tip_x_m=crack["tip_x_m"], tip_y_m=
 """
 
 
-def script(name: str, *args) -> object:
-    """The JSON last line of ``scripts/NAME`` run with ``args``."""
+def script(name: str, *args, cwd=None) -> object:
+    """The JSON last line of ``scripts/NAME`` run with ``args`` (in directory ``cwd``: its workers
+    import the jaxpd found there first)."""
     out = subprocess.run([sys.executable, str(HERE / name), *map(str, args)], check=True, capture_output=True,
-                         text=True).stdout
+                         text=True, cwd=cwd).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 
@@ -102,14 +105,20 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--quick", action="store_true", help="fewer steps and repeats (a smoke run, not for the README)")
     ap.add_argument("--out", default=None, help="also write the JSON here (must not exist)")
+    ap.add_argument("--baseline", default=None, metavar="DIR",
+                    help="a checkout of an earlier jaxpd: its δ/Δx row is measured too (pd_ratio_baseline, 400 steps)")
     args = ap.parse_args()
     if args.out and Path(args.out).exists():
         sys.exit(f"bench_all.py: error: --out {args.out} exists; choose another name")
     reps = 1 if args.quick else args.repeats
-    steps = 100 if args.quick else 400
+    steps = 100 if args.quick else 1840
     table = dict(python=sys.version.split()[0], cpus=os.cpu_count(), repeats=reps)
-    table["pd_ratio"] = script("bench_pd.py", "--case", 2, "--steps", steps, "--repeats", reps, "--dtypes", "float32",
-                               "--horizon-ratios", 2, 3, 4, 5, 6, 8)
+    table["pd_ratio"] = script("bench_pd.py", "--case", 2, "--steps", steps, "--repeats", 1 if args.quick else 5,
+                               "--dtypes", "float32", "--horizon-ratios", 2, 3, 4, 5, 6, 8)
+    if args.baseline:
+        table["pd_ratio_baseline"] = script("bench_pd.py", "--case", 2, "--steps", 400, "--repeats", reps,
+                                            "--dtypes", "float32", "--horizon-ratios", 2, 3, 4, 5, 6, 8,
+                                            cwd=args.baseline)
     table["pd_case3"] = script("bench_pd.py", "--case", 3, "--steps", 1840 if not args.quick else 200,
                                "--repeats", reps)
     table["pd_nodes"] = script("bench_pd.py", "--case", 3, "--steps", 100, "--repeats", reps, "--dtypes", "float32",
