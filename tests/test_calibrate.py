@@ -7,7 +7,7 @@ import pytest
 
 import jaxpd
 from jaxpd.grad.calibration import (
-    MeanSpeed, SpeedHistory, calibrate, dump_times, mean_speed, nominal_theta, speed_function, synthetic_target,
+    MeanSpeed, calibrate, dump_times, mean_speed, nominal_theta, speed_function, synthetic_target,
     tip_history,
 )
 from jaxpd.grad.observables import window_slope

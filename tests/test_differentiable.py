@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jaxpd
-from jaxpd.grad.calibration import dump_times, nominal_theta, speed_function, with_rule
+from jaxpd.grad.calibration import nominal_theta, speed_function, with_rule
 from jaxpd.grad.observables import observe_run, observe_run_reverse, reach_time, soft_tip_x, tip_observable, window_slope
 from jaxpd.observe import crack_state
 from jaxpd.pd.breaking import HardBreaking, SigmoidBreaking, StraightThroughBreaking

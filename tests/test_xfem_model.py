@@ -1,6 +1,5 @@
 """Pure-XFEM plates through the shared integrator, runner and HDF5 output."""
 
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
