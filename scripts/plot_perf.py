@@ -78,15 +78,16 @@ def main() -> None:
         base = table["pd_ratio_baseline"]
         left.plot([r["horizon_ratio"] for r in base], [r["bond_updates_per_s"] / 1e9 for r in base], "s--",
                   color="0.5", label="before (one fusion over all offsets)")
-        left.legend(loc="lower right", fontsize=8)
-    left.set(xlabel="δ/Δx", ylabel="directed bond updates / s (×10⁹)", ylim=(0, None),
-             title=f"pure PD, {ratio[0]['n_nodes']:,} nodes, {ratio[0]['dtype']}")
+        left.legend(loc="upper right", fontsize=8)
+    top = 1.45 * max(r["bond_updates_per_s"] / 1e9 for r in ratio + table.get("pd_ratio_baseline", []))
+    left.set(xlabel="δ/Δx", ylabel="directed bond updates / s (×10⁹)", ylim=(0, top),
+             title=f"pure PD, {ratio[0]['n_nodes']:,} nodes, {ratio[0]['dtype']}, medians of {ratio[0]['repeats']}")
     nodes = table["pd_nodes"]
     right.semilogx([r["n_nodes"] for r in nodes], [r["bond_updates_per_s"] / 1e9 for r in nodes], "o-")
-    right.set(xlabel="nodes", ylabel="directed bond updates / s (×10⁹)", ylim=(0, None),
-              title=f"pure PD, δ/Δx = {nodes[0]['horizon_ratio']:g}, {nodes[0]['dtype']}")
-    fig.suptitle(f"jaxpd on {table['cpus']} CPU cores (scripts/bench_all.py, medians of {table['repeats']})",
-                 fontsize=10)
+    right.set(xlabel="nodes", ylabel="directed bond updates / s (×10⁹)",
+              ylim=(0, 1.2 * max(r["bond_updates_per_s"] / 1e9 for r in nodes)),
+              title=f"pure PD, δ/Δx = {nodes[0]['horizon_ratio']:g}, {nodes[0]['dtype']}, medians of {nodes[0]['repeats']}")
+    fig.suptitle(f"jaxpd on {table['cpus']} CPU cores (scripts/bench_all.py)", fontsize=10)
     fig.savefig(args.figure, dpi=110)
     print(tables(table))
 
