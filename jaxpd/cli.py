@@ -561,7 +561,11 @@ def main(argv=None) -> int:
         warnings.showwarning = _one_line_warnings(warnings.showwarning)
         try:
             if not (args.no_compile_cache or cache_disabled_by_env()):
-                enable_compile_cache()
+                try:
+                    enable_compile_cache()
+                except OSError as err:  # an unwritable cache directory must not stop a run
+                    warnings.warn(f"no compilation cache ({err}); set JAXPD_COMPILE_CACHE to a writable directory",
+                                  JaxpdWarning)
             return COMMANDS[args.command](args)
         except (ValueError, OSError) as err:
             print(f"jaxpd: error: {err}", file=sys.stderr)
