@@ -23,7 +23,7 @@ def default_cache_dir() -> Path:
     """``$JAXPD_COMPILE_CACHE`` if it names a directory, else ``$XDG_CACHE_HOME/jaxpd/xla``
     (``~/.cache/jaxpd/xla`` without ``XDG_CACHE_HOME``)."""
     given = os.environ.get(ENV, "").strip()
-    if given and given.lower() not in _OFF:
+    if given and not cache_disabled_by_env():
         return Path(given).expanduser()
     base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
     return Path(base) / "jaxpd" / "xla"

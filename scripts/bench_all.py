@@ -47,7 +47,7 @@ if dtype == "float64":
     jax.config.update("jax_enable_x64", True)
 import jaxpd
 result = jaxpd.run(jaxpd.branching(case, model="coupled", dtype=dtype), progress=False, keep_fields=False)
-crack = result.summary["cracks"][0] if "cracks" in result.summary else result.summary
+crack = result.summary["cracks"][0]
 print(json.dumps(dict(case=case, dtype=dtype, tip_x_m=crack["tip_x_m"], tip_y_m=crack["tip_y_m"])))
 """
 

@@ -185,14 +185,19 @@ class BondFamily(eqx.Module):
         return self.count(self.family)
 
     def count(self, weights: jnp.ndarray) -> jnp.ndarray:
-        """Sum over both ends of per-bond weights ``(n_off, ny+2P, nx+2P)``, per node ``(ny, nx)``."""
-        w = weights.astype(self.stiffness.dtype)
+        """Sum over both ends of per-bond weights ``(n_off, ny+2P, nx+2P)``, per node ``(ny, nx)``.
+
+        The per-offset weights are taken with ``jnp.split`` rather than indexing, whose transpose
+        would build one full ``(n_off, ny+2P, nx+2P)`` cotangent per offset: this keeps the
+        reverse-mode memory of the damage observable at a few bond arrays.
+        """
+        parts = jnp.split(weights.astype(self.stiffness.dtype), self.n_offsets)
 
         def add(n, total):
             di, dj = self.offsets[n]
-            return total + self.interior(w[n]) + self.reaction(w[n], di, dj), None
+            return total + self.interior(parts[n][0]) + self.reaction(parts[n][0], di, dj), None
 
-        return self.fold(add, jnp.zeros_like(self.interior(w[0])))[0]
+        return self.fold(add, jnp.zeros_like(self.interior(parts[0][0])))[0]
 
 
 def build_family(

@@ -103,19 +103,8 @@ class PDForce(eqx.Module):
         return jnp.sum(self.bonds.family) - jnp.sum(self.weights(history))
 
     def damage(self, history: jnp.ndarray) -> jnp.ndarray:
-        """Damage φ = 1 − (intact bonds)/(family bonds) per node ``(ny, nx)`` (paper Eq. 8).
-
-        The per-offset weights are taken with ``jnp.split`` rather than indexing, whose transpose
-        would build one full ``(n_off, ny+2P, nx+2P)`` cotangent per offset: this keeps the
-        reverse-mode memory of the observable at a few bond arrays.
-        """
+        """Damage φ = 1 − (intact bonds)/(family bonds) per node ``(ny, nx)`` (paper Eq. 8)."""
         b = self.bonds
-        parts = jnp.split(self.weights(history), b.n_offsets)
-
-        def bond(n, intact):
-            di, dj = b.offsets[n]
-            return intact + b.interior(parts[n][0]) + b.reaction(parts[n][0], di, dj), None
-
-        intact = b.fold(bond, jnp.zeros_like(b.interior(parts[0][0])))[0]
+        intact = b.count(self.weights(history))
         n_family = b.n_family()
         return jnp.where(n_family > 0, 1.0 - intact / jnp.maximum(n_family, 1), 0.0)
