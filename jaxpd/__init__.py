@@ -83,6 +83,9 @@ from jaxpd.run import Simulation as Simulation
 from jaxpd.run import SolverError as SolverError
 from jaxpd.run import make_simulation as make_simulation
 from jaxpd.run import run as run
+from jaxpd.run import shard as shard
+from jaxpd.run import spatial_mesh as spatial_mesh
+from jaxpd.run import start_processes as start_processes
 from jaxpd.solve import RESULTS as RESULTS
 from jaxpd.solve import AbstractScheme as AbstractScheme
 from jaxpd.solve import BinomialCheckpointAdjoint as BinomialCheckpointAdjoint

@@ -131,6 +131,8 @@ def _parser() -> argparse.ArgumentParser:
     _overwrite(r)
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--json", action="store_true", help="print the summary as JSON")
+    _process_options(r, "split the plate in column slabs over this many devices, of all processes (default: 1, or "
+                     "one per process); on a CPU, each process splits its cores into its share of them")
     k = sub.add_parser("check", help="check a problem file and print what it builds, without running it")
     k.add_argument("file", metavar="FILE.toml")
     k.add_argument("--model", default=None, choices=["pd", "xfem", "coupled"], help="override the file's model")
@@ -188,11 +190,50 @@ def _parser() -> argparse.ArgumentParser:
     _overwrite(w)
     w.add_argument("--quiet", action="store_true", help="no progress bar")
     w.add_argument("--json", action="store_true", help="print the table as JSON")
+    _process_options(w)
     x = sub.add_parser("xdmf", help="write the ParaView XDMF sidecar of a jaxpd HDF5 file")
     x.add_argument("file", metavar="FILE.h5")
     x.add_argument("--out", default=None, help="XDMF file (default FILE.xdmf; its views go to FILE.xdmf.h5)")
     _overwrite(x)
     return p
+
+
+def _process_options(parser, extra: str = "") -> None:
+    """The options of a run split over processes (docs/scaling.md)."""
+    g = parser.add_argument_group("devices and processes (docs/scaling.md)")
+    if extra:
+        g.add_argument("--devices", type=_positive_int("--devices"), default=None, help=extra)
+    g.add_argument("--coordinator", metavar="HOST:PORT", default=None,
+                   help="address of process 0 of a run split over processes (default $JAXPD_COORDINATOR; "
+                   "without it and the two below, JAX reads SLURM's or Open MPI's variables when --num-processes "
+                   "is set)")
+    g.add_argument("--num-processes", type=_positive_int("--num-processes"), default=None,
+                   help="processes of the run (default $JAXPD_NUM_PROCESSES)")
+    g.add_argument("--process-id", type=int, default=None, help="this process, 0-based (default $JAXPD_PROCESS_ID)")
+
+
+def _several_processes(args) -> tuple[bool, int]:
+    """``(several, count)``: whether the command runs as cooperating processes, and how many."""
+    from jaxpd.run.devices import PROCESS_ENV
+
+    given = [getattr(args, key) for key in PROCESS_ENV]
+    several = any(v is not None for v in given) or any(os.environ.get(v) for v in PROCESS_ENV.values())
+    return several, args.num_processes or int(os.environ.get(PROCESS_ENV["num_processes"]) or 1)
+
+
+def _start_devices(args, devices_per_process: int | None = None) -> None:
+    """Before JAX starts: split the CPU into this process's devices (its share of ``--devices``,
+    or ``devices_per_process``) and join the other processes, if the command has several."""
+    from jaxpd.run.devices import PROCESS_ENV, start_processes
+
+    several, n_processes = _several_processes(args)
+    if devices_per_process is None:
+        devices = args.devices or (n_processes if several else 1)
+        require(devices % n_processes == 0, f"--devices must be a multiple of the {n_processes} processes, got {devices}")
+        devices_per_process = devices // n_processes
+    _split_cpu(devices_per_process)
+    if several:
+        start_processes(**{key: getattr(args, key) for key in PROCESS_ENV})
 
 
 def _print_summary(summary: dict, as_json: bool) -> None:
@@ -219,9 +260,11 @@ def _flag(key: str) -> str:
 
 def _resume_conflicts(args) -> list[str]:
     """The options of ``jaxpd run`` given besides ``--resume`` that it cannot honour."""
-    return [_flag(k) for k in _given(args, "--resume", args.resume) if k not in ("quiet", "json")]
+    return [_flag(k) for k in _given(args, "--resume", args.resume) if k not in ("quiet", "json") + DEVICE_OPTIONS]
 
 
+#: The ``jaxpd run`` options of where a run runs (they go with any case, file or --resume).
+DEVICE_OPTIONS = ("devices", "coordinator", "num_processes", "process_id")
 #: The ``jaxpd run`` options that are options of a built-in case function.
 CASE_OPTIONS = ("case", "dtype", "partial_volume", "allow_unstable", "scheme", "model", "dx", "horizon", "load",
                 "t_end", "dt", "dump_interval")
@@ -233,7 +276,7 @@ def _is_problem_file(name: str) -> bool:
 
 def _file_conflicts(args) -> list[str]:
     """The case options given with a problem file (which holds them itself)."""
-    keep = ("quiet", "json", "out", "overwrite", "save_fields", "checkpoint_every", "model", "dtype")
+    keep = ("quiet", "json", "out", "overwrite", "save_fields", "checkpoint_every", "model", "dtype") + DEVICE_OPTIONS
     return [_flag(k) for k in _given(args, args.name) if k not in keep]
 
 
@@ -270,11 +313,16 @@ def _problem_simulation(args, path: str):
 
 
 def _run(args) -> int:
+    _start_devices(args)
     import jax
 
     from jaxpd.io.output import check_output
-    from jaxpd.problem import resume
+    from jaxpd.problem import resume, simulation_of
     from jaxpd.run import run
+    from jaxpd.run.devices import shard
+
+    devices = args.devices or len(jax.devices())
+    first = jax.process_index() == 0
 
     if args.resume is not None:
         from jaxpd.io.hdf5 import read_config, require_idle
@@ -286,7 +334,8 @@ def _run(args) -> int:
         require_idle(out)
         if read_config(out)[1].get("dtype") == "float64":
             jax.config.update("jax_enable_x64", True)
-        return _finish(lambda: resume(out, progress=None if not args.quiet else False), out, args.json)
+        return _finish(lambda: resume(out, shard(simulation_of(out), devices),
+                                      progress=None if not args.quiet and first else False), out, args.json)
     if args.name is None:
         raise ValueError("give a CASE or a problem file to run, or --resume FILE.h5")
     from pathlib import Path
@@ -304,10 +353,14 @@ def _run(args) -> int:
         sim = _case_simulation(args)
         print(write_problem(Problem.from_dict(sim.config["problem"]), args.write_problem, overwrite=args.overwrite))
         return 0
-    out = check_output(args.out or f"jaxpd_{stem}.h5", overwrite=args.overwrite)
+    out = args.out or f"jaxpd_{stem}.h5"
+    if first:  # the file is process 0's
+        out = check_output(out, overwrite=args.overwrite)
     sim = _problem_simulation(args, args.name) if problem_file else _case_simulation(args)
+    sim = shard(sim, devices)
     return _finish(lambda: run(sim, out, save_fields=args.save_fields,
-                               progress=None if not args.quiet else False, checkpoint_every=args.checkpoint_every,
+                               progress=None if not args.quiet and first else False,
+                               checkpoint_every=args.checkpoint_every,
                                overwrite=args.overwrite),
                    str(out), args.json)
 
@@ -347,7 +400,10 @@ def _finish(execute, out: str, as_json: bool) -> int:
         print(f"jaxpd: interrupted; dumps so far are in {out} (finish it with jaxpd run --resume {out})",
               file=sys.stderr)
         return EXIT_INTERRUPTED
-    _print_summary(dict(result.summary, out=out), as_json)
+    import jax
+
+    if jax.process_index() == 0:  # one summary for a run split over processes
+        _print_summary(dict(result.summary, out=out), as_json)
     return 0
 
 
@@ -490,7 +546,7 @@ def _split_cpu(n_devices: int) -> None:
 
 
 def _sweep(args) -> int:
-    _split_cpu(args.cpu_devices)
+    _start_devices(args, args.cpu_devices)
     import jax
 
     from jaxpd.cases import delta_study, m_study, parameter_study
@@ -499,7 +555,9 @@ def _sweep(args) -> int:
 
     if args.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
-    out = check_output(args.out or f"jaxpd_sweep_{args.study}_{args.name}.h5", overwrite=args.overwrite)
+    out = args.out or f"jaxpd_sweep_{args.study}_{args.name}.h5"
+    if jax.process_index() == 0:  # the file is process 0's
+        out = check_output(out, overwrite=args.overwrite)
     values = _sweep_values(args.values, args.study)
     options = dict(dtype=args.dtype)
     for key in ("model", "load", "t_end", "dt"):
@@ -513,6 +571,9 @@ def _sweep(args) -> int:
         study = parameter_study(args.name, args.study, values, **options)
     result = study.run(out, max_waste=args.max_waste, batch_size=args.batch_size,
                        progress=None if not args.quiet else False, overwrite=args.overwrite)
+    failed = [m for m in result.members if m.status != "ok"]
+    if jax.process_index() != 0:  # one table, from process 0
+        return EXIT_UNSTABLE if failed else 0
     table = result.table()
     if args.json:
         print(json.dumps(dict(out=str(out), wall_s=result.wall_s, members=table)))
@@ -520,7 +581,6 @@ def _sweep(args) -> int:
         print(format_table(table))
         print(f"wrote {out} ({len(table)} members, {len(result.buckets)} buckets, {len(jax.devices())} devices, "
               f"{result.wall_s:.1f} s)")
-    failed = [m for m in result.members if m.status != "ok"]
     for m in failed:
         print(f"jaxpd: {m.label}: {_failure(m)}; its dumps before it are in {out}", file=sys.stderr)
     return EXIT_UNSTABLE if failed else 0

@@ -28,6 +28,9 @@ Layout::
                          BiCGSTAB iterations summed, steps counted, largest)
     /checkpoint/current  () int8: the slot holding the latest complete checkpoint
 
+Dumped fields are chunked in rows of at most 1 MB (:data:`CHUNK_BYTES`) and gzip-compressed
+(:data:`COMPRESSION`); the checkpoint is stored plain.
+
 Crash safety. Every dump and every checkpoint is followed by a flush, so a killed run leaves a
 file that ends at its last flush. A checkpoint never allocates: both slots are created (with
 the first state) once, then each new state overwrites the *other* slot in place (raw data only,
@@ -81,6 +84,25 @@ _LATTICE_ATTRS = ("nx", "ny", "dx", "thickness", "origin")
 READ_ATTEMPTS, READ_PAUSE = 3, 0.1
 
 
+#: Largest chunk of a dumped field (bytes): a chunk is a few rows of one dump, so a 4M-node field
+#: is written and read in pieces, each compressed on its own.
+CHUNK_BYTES = 2**20
+#: How dumps are compressed: gzip (readable everywhere HDF5 is) at its fastest level, after the
+#: byte shuffle that groups the similar high bytes of neighbouring floats. Checkpoints are not
+#: compressed: a compressed chunk rewritten in place may change size, which moves it in the file
+#: and breaks the crash safety below.
+COMPRESSION = dict(compression="gzip", compression_opts=1, shuffle=True)
+
+
+def _field_dataset(d: h5py.Group, name: str, shape: tuple[int, ...], dtype) -> None:
+    """A resizable dataset of per-dump fields ``(n_dumps, *shape)``, ``shape[-2:]`` = ``(ny, nx)``,
+    chunked by rows of at most :data:`CHUNK_BYTES` and compressed."""
+    dtype = np.dtype(dtype)
+    rows = max(1, min(shape[-2], CHUNK_BYTES // (dtype.itemsize * int(np.prod(shape[:-2], dtype=int)) * shape[-1])))
+    d.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape), dtype=dtype,
+                     chunks=(1, *shape[:-2], rows, shape[-1]), **COMPRESSION)
+
+
 def create_run(g: h5py.Group, lattice: Lattice, *, case: str, config: dict, region=None, fields=None,
                bonds: BondTable | None = None) -> None:
     """Write the layout of one run (see the module docstring) into the group ``g``.
@@ -103,16 +125,15 @@ def create_run(g: h5py.Group, lattice: Lattice, *, case: str, config: dict, regi
     ny, nx = lattice.shape
     for name, dtype in (("time", "f8"), ("step", "i8"), ("n_broken", "i8")):
         d.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype)
-    d.create_dataset("damage", shape=(0, ny, nx), maxshape=(None, ny, nx), dtype=DAMAGE_DTYPE, chunks=(1, ny, nx))
+    _field_dataset(d, "damage", (ny, nx), DAMAGE_DTYPE)
     if fields is None:
         return
     for name in ("displacement", "velocity"):
-        d.create_dataset(name, shape=(0, 2, ny, nx), maxshape=(None, 2, ny, nx), dtype=np.dtype(fields),
-                         chunks=(1, 2, ny, nx))
+        _field_dataset(d, name, (2, ny, nx), fields)
     if bonds is not None:
         g["bonds/pairs"], g["bonds/precracked"], g["bonds/breakable"] = bonds.pairs, bonds.precracked, bonds.breakable
         d.create_dataset("bond_intact", shape=(0, bonds.n_bonds), maxshape=(None, bonds.n_bonds), dtype=bool,
-                         chunks=(1, max(1, bonds.n_bonds)), compression="gzip")
+                         chunks=(1, max(1, min(bonds.n_bonds, 8 * CHUNK_BYTES))), **COMPRESSION)
 
 
 def append_dump(g: h5py.Group, time: float, step: int, n_broken: int, damage: np.ndarray, **fields) -> None:

@@ -41,7 +41,7 @@ class PDForce(eqx.Module):
         Bonds are broken first (with the stretch at ``u``), then the force is summed over the
         surviving ones. Returns ``(force, new_history)``.
         """
-        return self._forces(u, history, update=True)
+        return self.padded_forces(self.bonds.pad(u), history, update=True)
 
     def with_parameters(self, material: Material, *, E=None, s_c=None, G_c=None) -> tuple["PDForce", Material]:
         """``(force, material)`` at Young's modulus ``E`` (Pa; the bond stiffness c0 ∝ E scales),
@@ -64,34 +64,44 @@ class PDForce(eqx.Module):
     def frozen(self, u: jnp.ndarray, history: jnp.ndarray) -> jnp.ndarray:
         """Bond forces ``(2, ny, nx)`` (N) with the bond weights of ``history`` held fixed: −K u,
         linear in ``u`` (for Krylov solves and stiffness probes)."""
-        return self._forces(u, history, update=False)[0]
+        return self.padded_forces(self.bonds.pad(u), history, update=False)[0]
 
-    def _forces(self, u, history, update: bool):
+    def padded_forces(self, up: jnp.ndarray, history: jnp.ndarray, update: bool):
+        """``(force (2, ny, nx) (N), history)`` from the displacement ``up`` already padded by 2P
+        (:meth:`BondFamily.pad`, or a slab with its neighbours' columns: :mod:`jaxpd.pd.slabs`)."""
         b = self.bonds
-        up = b.pad(u)
+        p2 = 2 * b.halo
+        u_dtype = up.dtype
 
         def bond(n, force):
             di, dj = b.offsets[n]
             s = b.stretch(up, n)
             h = self.rule.update(history[n], s, self.s_c, b.breakable[n]) if update else history[n]
-            w = self.rule.weight(h, self.s_c, u.dtype)
+            w = self.rule.weight(h, self.s_c, u_dtype)
             f = (b.stiffness[n] * s * w)[None] * b.unit[n][:, None, None]
             return force + b.interior(f) - b.reaction(f, di, dj), (h if update else None)
 
-        force, new_history = b.fold(bond, jnp.zeros_like(u), history if update else None)
+        zero = jnp.zeros_like(up[:, p2 : up.shape[1] - p2, p2 : up.shape[2] - p2])
+        force, new_history = b.fold(bond, zero, history if update else None)
         return force * self.rows, (new_history if update else history)
 
     def energy(self, u: jnp.ndarray, history: jnp.ndarray) -> jnp.ndarray:
         """Elastic energy ½ Σ_bonds c0 V_k V_j β s² |ξ| (J) of the intact bonds (no breaking)."""
+        return self.padded_energy(self.bonds.pad(u), history)
+
+    def padded_energy(self, up: jnp.ndarray, history: jnp.ndarray, owned: jnp.ndarray | None = None) -> jnp.ndarray:
+        """:meth:`energy` from a displacement padded by 2P; ``owned``, an optional 0/1 mask
+        ``(ny+2P, nx+2P)``, keeps the bonds of some owners only (a slab's own columns)."""
         b = self.bonds
-        up = b.pad(u)
 
         def bond(n, total):
             s = b.stretch(up, n)
-            w = self.rule.weight(history[n], self.s_c, u.dtype)
+            w = self.rule.weight(history[n], self.s_c, up.dtype)
+            if owned is not None:
+                w = w * owned
             return total + 0.5 * b.stiffness[n] * b.length[n] * jnp.sum(w * s * s), None
 
-        return b.fold(bond, jnp.zeros((), u.dtype))[0]
+        return b.fold(bond, jnp.zeros((), up.dtype))[0]
 
     def weights(self, history: jnp.ndarray) -> jnp.ndarray:
         """Bond weights μ ``(n_off, ny+2P, nx+2P)``, zero outside the family (one elementwise pass

@@ -1,6 +1,9 @@
-"""Running a simulation on the host: the run description, the chunked loop with HDF5 output and
-checkpoints, and the summary."""
+"""Running a simulation on the host: the run description, where its arrays live (devices and
+processes), the chunked loop with HDF5 output and checkpoints, and the summary."""
 
+from jaxpd.run.devices import shard as shard
+from jaxpd.run.devices import spatial_mesh as spatial_mesh
+from jaxpd.run.devices import start_processes as start_processes
 from jaxpd.run.runner import CapacityError as CapacityError
 from jaxpd.run.runner import InstabilityError as InstabilityError
 from jaxpd.run.runner import Result as Result

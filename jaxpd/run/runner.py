@@ -18,6 +18,8 @@ from jaxpd.checks import require, warn
 from jaxpd.io.hdf5 import DAMAGE_DTYPE, FIELDS, DumpWriter, read, read_checkpoint, require_idle
 from jaxpd.observe import CrackHistory
 from jaxpd.pd.table import BondTable, bond_table, intact_flags
+from jaxpd.arrays import to_host
+from jaxpd.run.devices import placed_state, whole_state
 from jaxpd.run.simulation import Simulation
 from jaxpd.run.summary import summarize_simulation
 from jaxpd.solve import RESULTS, DirectAdjoint, State, simulate
@@ -106,8 +108,8 @@ def _bonds(sim: Simulation) -> BondTable | None:
 
 def _fields(sim: Simulation, state: State, bonds: BondTable | None) -> dict:
     """The arrays of :data:`~jaxpd.io.hdf5.FIELDS` at ``state`` (host numpy, the run's dtype)."""
-    out = dict(displacement=np.asarray(sim.model.grid_displacement(state.u)),
-               velocity=np.asarray(sim.model.grid_displacement(state.v)))
+    out = dict(displacement=to_host(sim.model.grid_displacement(state.u)),
+               velocity=to_host(sim.model.grid_displacement(state.v)))
     if bonds is not None:
         out["bond_intact"] = intact_flags(sim.model, state.bonds)
     return out
@@ -121,12 +123,24 @@ def _krylov_summary(krylov) -> dict:
     return dict(krylov_iterations_mean=total / count, krylov_iterations_max=largest)
 
 
-def _progress(total, done, enabled):
-    if not enabled:
-        return None
-    from tqdm import tqdm
+class _Progress:
+    """The progress bar of a run (process 0's): steps, their rate and the time left (tqdm's), and
+    the throughput in directed bond updates per second (two per bond and step) of the last chunk."""
 
-    return tqdm(total=total, initial=done, unit="step", file=sys.stderr, leave=False)
+    def __init__(self, sim: Simulation, done: int, updates_per_step: int):
+        from tqdm import tqdm
+
+        self.updates_per_step = updates_per_step
+        self.bar = tqdm(total=sim.n_steps, initial=done, unit="step", file=sys.stderr, leave=False)
+
+    def update(self, steps: int, wall_s: float) -> None:
+        if self.updates_per_step and wall_s > 0:
+            self.bar.set_postfix_str(f"{self.updates_per_step * steps / wall_s / 1e9:.2f}e9 bond updates/s",
+                                     refresh=False)
+        self.bar.update(steps)
+
+    def close(self) -> None:
+        self.bar.close()
 
 
 def run(sim: Simulation, out=None, *, save_fields: bool = False, keep_fields: bool = True,
@@ -134,7 +148,8 @@ def run(sim: Simulation, out=None, *, save_fields: bool = False, keep_fields: bo
     """Run ``sim``; dump every ``sim.dump_every`` steps (and at t = 0) to ``out`` (HDF5) if given.
 
     An existing ``out`` is refused (ValueError) unless ``overwrite``, and always while another
-    process has it open: a second run never empties the first one's file.
+    process has it open: a second run never empties the first one's file. A run split over
+    several processes (:func:`jaxpd.shard`) is run by each of them; process 0 writes ``out``.
 
     Fields: the nodal displacement and velocity and the bonds' intact flags of every dump are
     kept in the :class:`Result` (``keep_fields``; about (32 + n_bonds/n_nodes) bytes per node and
@@ -151,12 +166,23 @@ def run(sim: Simulation, out=None, *, save_fields: bool = False, keep_fields: bo
     require(isinstance(checkpoint_every, int) and 0 <= checkpoint_every <= MAX_CHECKPOINT_EVERY,
             f"checkpoint_every must be an integer in [0, {MAX_CHECKPOINT_EVERY}], got {checkpoint_every!r}")
     bonds = _bonds(sim) if (save_fields or keep_fields) else None
-    writer = (DumpWriter(out, sim.lattice, case=sim.name, config=sim.config, region=sim.model.region(),
+    region = sim.model.region()  # on every process: it reads bond arrays split over them
+    writer = (DumpWriter(out, sim.lattice, case=sim.name, config=sim.config, region=region,
                          fields=sim.model.dtype if save_fields else None, bonds=bonds, overwrite=overwrite)
-              if out is not None else None)
+              if out is not None and jax.process_index() == 0 else _OtherProcess() if out is not None else None)
     dumps = dict(times=[], damage=[], n_broken=[], **({name: [] for name in FIELDS} if keep_fields else {}))
     return _loop(sim, sim.state, writer, dumps, bonds, checkpoint_every=checkpoint_every, wall=0.0,
                  krylov=np.zeros(3, np.int64), save_fields=save_fields, progress=progress)
+
+
+class _OtherProcess:
+    """The writer of a process other than 0 in a run split over processes: it gathers what
+    process 0 writes (the gathers are collective) and writes nothing."""
+
+    def append(self, *args, **kwargs):
+        pass
+
+    checkpoint = finish = close = append
 
 
 def _leaf_paths(tree) -> list[str]:
@@ -179,19 +205,21 @@ def resume(path, sim: Simulation, *, progress: bool | None = None) -> Result:
     require_idle(path)
     ckpt = read_checkpoint(path)
     data = read(path)
-    template, treedef = jax.tree.flatten(sim.state)
+    whole = whole_state(sim, sim.state)
+    template, treedef = jax.tree.flatten(whole)
     stored = [(p, a.shape, a.dtype) for p, a in zip(ckpt.paths, ckpt.leaves)]
-    expected = [(p, a.shape, a.dtype) for p, a in zip(_leaf_paths(sim.state), template)]
+    expected = [(p, a.shape, a.dtype) for p, a in zip(_leaf_paths(whole), template)]
     if stored != expected:
         bad = next((s, e) for s, e in itertools.zip_longest(stored, expected) if s != e)
         raise ValueError(f"the checkpoint of {path!s} does not fit the rebuilt simulation: stored leaf {bad[0]}, "
                          f"expected {bad[1]} (a float64 run needs jax_enable_x64)")
-    state = jax.tree.unflatten(treedef, [jnp.asarray(leaf) for leaf in ckpt.leaves])
+    state = placed_state(sim, jax.tree.unflatten(treedef, [jnp.asarray(leaf) for leaf in ckpt.leaves]))
     n = ckpt.n_dumps
     saved = data.displacement is not None
     dumps = dict(times=list(data.times[:n]), damage=list(data.damage[:n]), n_broken=[int(b) for b in data.n_broken[:n]])
     dumps.update({name: list(getattr(data, name)[:n]) for name in FIELDS if getattr(data, name) is not None})
-    return _loop(sim, state, DumpWriter.reopen(path, n), dumps, data.bonds, checkpoint_every=ckpt.every,
+    writer = DumpWriter.reopen(path, n) if jax.process_index() == 0 else _OtherProcess()
+    return _loop(sim, state, writer, dumps, data.bonds, checkpoint_every=ckpt.every,
                  wall=ckpt.wall_s, krylov=ckpt.krylov, save_fields=saved, progress=progress)
 
 
@@ -209,13 +237,13 @@ def _loop(sim: Simulation, state: State, writer, dumps: dict, bonds: BondTable |
     krylov = np.array(krylov, np.int64)
     if progress is None:
         progress = sys.stderr.isatty()
-    paths = _leaf_paths(state)
+    paths = _leaf_paths(whole_state(sim, state))
     start = time.perf_counter()
     kept = [name for name in FIELDS if name in dumps]
 
     def dump(s: State):
         damage, n_broken = _observe(model, s)
-        damage = np.asarray(damage, DAMAGE_DTYPE)
+        damage, n_broken = to_host(damage).astype(DAMAGE_DTYPE), to_host(n_broken)
         t = int(s.step) * sim.dt
         dumps["times"].append(t)
         dumps["damage"].append(damage)
@@ -228,28 +256,30 @@ def _loop(sim: Simulation, state: State, writer, dumps: dict, bonds: BondTable |
         writer.append(t, int(s.step), dumps["n_broken"][-1], damage, **fields)
         k = len(dumps["times"]) - 1
         if checkpoint_every and (k % checkpoint_every == 0 or int(s.step) == sim.n_steps):
-            writer.checkpoint([np.asarray(leaf) for leaf in jax.tree.leaves(s)], paths, n_dumps=k + 1,
+            writer.checkpoint([to_host(leaf) for leaf in jax.tree.leaves(whole_state(sim, s))], paths, n_dumps=k + 1,
                               every=checkpoint_every, wall_s=wall + time.perf_counter() - start, krylov=krylov)
 
     done = int(state.step)
-    bar = _progress(sim.n_steps, done, progress)
+    updates_per_step = 2 * sim.model.counts()["n_bonds"]  # on every process: it reads bond arrays split over them
+    bar = _Progress(sim, done, updates_per_step) if progress and jax.process_index() == 0 else None
     try:
         raise_for(state.result, int(state.failed_step), sim)
         if not dumps["times"]:
             dump(state)
         while done < sim.n_steps:
             chunk = min(sim.dump_every, sim.n_steps - done)
+            chunk_start = time.perf_counter()
             solution = simulate(model, state, sim.scheme, sim.dt, n_steps=chunk, adjoint=DirectAdjoint())
             state = solution.state
             if "krylov_iterations" in solution.stats:
-                its = np.asarray(solution.stats["krylov_iterations"])
+                its = to_host(solution.stats["krylov_iterations"])
                 krylov[:2] += (int(its.sum()), its.size)
                 krylov[2] = max(krylov[2], int(its.max()))
             raise_for(solution.result, int(state.failed_step), sim)
             done += chunk
             dump(state)
             if bar is not None:
-                bar.update(chunk)
+                bar.update(chunk, time.perf_counter() - chunk_start)
         jax.block_until_ready(state)
         times, damage = np.asarray(dumps["times"]), np.stack(dumps["damage"])
         summary, histories = summarize_simulation(sim, times, damage,

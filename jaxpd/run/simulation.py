@@ -34,6 +34,7 @@ class Simulation:
     - ``dt``: time step (s); ``n_steps``: steps to take; ``dump_every``: steps between dumps.
     - ``cracks``: pre-cracks whose growth is tracked (one tracked crack each).
     - ``scheme``: the :class:`~jaxpd.solve.AbstractScheme`.
+    - ``mesh``: the device mesh the plate is split over (:func:`jaxpd.shard`), None on one device.
 
     A simulation made by :func:`jaxpd.problem.discretise` holds its problem in
     ``config["problem"]``, so that its run file can rebuild it (:func:`jaxpd.problem.simulation_of`).
@@ -49,6 +50,7 @@ class Simulation:
     cracks: tuple[Segment, ...] = ()
     config: dict = dataclasses.field(default_factory=dict)
     scheme: AbstractScheme = CentralDifference()
+    mesh: Any = None
 
     @property
     def dtype(self) -> str:

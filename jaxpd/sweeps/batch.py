@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from jaxpd.arrays import put, to_host
 from jaxpd.solve import State, simulate
 
 BATCH_AXIS = "batch"
@@ -40,7 +41,7 @@ def stack(trees, group_size: int):
 def member(tree, index: int, group_size: int):
     """Member ``index`` of a stacked tree (host numpy leaves)."""
     g, k = divmod(index, group_size)
-    return jax.tree.map(lambda x: np.asarray(x[g, k]), tree)
+    return jax.tree.map(lambda x: to_host(x[g, k]), tree)
 
 
 def mesh(devices=None) -> Mesh:
@@ -51,7 +52,7 @@ def mesh(devices=None) -> Mesh:
 def shard(tree, mesh_: Mesh):
     """Place a stacked tree on ``mesh_``, its group axis (axis 1) split over the devices."""
     sharding = NamedSharding(mesh_, PartitionSpec(None, BATCH_AXIS))
-    return jax.device_put(tree, sharding)
+    return jax.tree.map(lambda leaf: put(leaf, sharding), tree)
 
 
 @partial(jax.jit, static_argnames=("n_steps", "masked"), donate_argnames="states")

@@ -19,6 +19,7 @@ from typing import Sequence
 import jax
 import numpy as np
 
+from jaxpd.arrays import to_host
 from jaxpd.checks import require, warn
 from jaxpd.io.hdf5 import DAMAGE_DTYPE
 from jaxpd.observe import CrackHistory
@@ -187,7 +188,7 @@ class _Bucket:
         q = batch.shard(batch.stack([np.int32(v) for v in slots], self.group_size), self.mesh)
         self.states = batch.advance_batch(self.models, self.states, self.scheme, self.dts, q, n_steps=n_steps,
                                           masked=masked)
-        failed = np.asarray(self.states.failed_step).reshape(-1)
+        failed = to_host(self.states.failed_step).reshape(-1)
         for k, quota in enumerate(quotas):
             if quota:
                 self.done[k] += quota
@@ -201,8 +202,8 @@ class _Bucket:
     def observe(self) -> list[tuple[np.ndarray, int]]:
         """``(damage (ny, nx), n_broken)`` of every member, unpadded."""
         damage, broken = batch.observe_batch(self.models, self.states)
-        damage = np.asarray(damage).reshape((-1,) + damage.shape[2:])
-        broken = np.asarray(broken).reshape(-1)
+        damage = to_host(damage).reshape((-1,) + damage.shape[2:])
+        broken = to_host(broken).reshape(-1)
         return [(self._crop(damage[k], s), int(round(float(broken[k])))) for k, s in enumerate(self.sims)]
 
     def _crop(self, field, sim):
@@ -257,7 +258,8 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
     try:
         for b, members in enumerate(plan):
             t0 = time.perf_counter()
-            used = devices[: min(len(devices), len(members))]  # a lone member is not copied onto idle devices
+            # a lone member is not copied onto idle devices, except across processes, which all take part
+            used = devices if jax.process_count() > 1 else devices[: min(len(devices), len(members))]
             mesh = batch.mesh(used)
             group = _group_size(len(members), used, batch_size)
             bucket = _Bucket([sims[k] for k in members], group, mesh)
@@ -284,7 +286,7 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
 
 
 def _writer(out, sims, labels, study, overwrite):
-    if out is None:
+    if out is None or jax.process_index() != 0:  # across processes, process 0 writes
         return None
     from jaxpd.io.sweep_file import SweepWriter
 
@@ -295,7 +297,7 @@ def _writer(out, sims, labels, study, overwrite):
 def _progress(total: int, enabled: bool | None):
     if enabled is None:
         enabled = sys.stderr.isatty()
-    if not enabled:
+    if not enabled or jax.process_index() != 0:
         return None
     from tqdm import tqdm
 

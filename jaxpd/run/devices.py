@@ -1,0 +1,129 @@
+"""Where a run's arrays live: one plate split into column slabs over the devices of one or more
+processes (:mod:`jaxpd.pd.slabs`), and reading them back on the host.
+
+The bond arrays, the memory of a PD run, are split; the dof fields of a pure-PD model are split
+with them when the devices divide the lattice's columns (else, and for the coupled model's XFE
+part, they are replicated: every device holds and steps them).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import equinox as eqx
+import jax
+import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from jaxpd.checks import require
+from jaxpd.arrays import put
+from jaxpd.pd.slabs import AXIS, SlabbedPDForce, slab_force
+from jaxpd.run.simulation import Simulation
+from jaxpd.solve import State
+
+
+def spatial_mesh(devices=None) -> Mesh:
+    """A 1-D mesh named ``"x"``: ``devices`` a list of devices, a count (the first that many of
+    ``jax.devices()``, every process's), or None (all of them)."""
+    available = jax.devices()
+    if devices is None:
+        devices = available
+    elif isinstance(devices, int):
+        require(1 <= devices <= len(available), f"devices must be in [1, {len(available)}] (the devices JAX sees; "
+                "on a CPU, more need XLA_FLAGS=--xla_force_host_platform_device_count=N before JAX starts, "
+                f"as `jaxpd run --devices N` sets), got {devices}")
+        devices = available[:devices]
+    return Mesh(np.asarray(devices), (AXIS,))
+
+
+def _dof_sharding(mesh: Mesh, model):
+    """The placement of a model or state leaf: fields shaped like a grid block of the dofs
+    (``(2, ny, columns)``, as in ``model.mass``) split in columns when the devices divide their
+    columns, everything else replicated."""
+    n = mesh.shape[AXIS]
+    ny = model.region().shape[0]
+    grid_blocks = {leaf.shape for leaf in jax.tree.leaves(model.mass) if leaf.ndim == 3 and leaf.shape[1] == ny}
+
+    def sharding(leaf):
+        split = leaf.shape in grid_blocks and leaf.shape[-1] % n == 0
+        return NamedSharding(mesh, P(None, None, AXIS) if split else P())
+
+    return sharding
+
+
+def shard(sim: Simulation, devices=None) -> Simulation:
+    """``sim`` with its plate split over ``devices`` (see :func:`spatial_mesh`), for :func:`jaxpd.run`.
+
+    Damage, broken bonds and the saved fields are bitwise those of one device. The model needs PD
+    bonds (``pd_window()``); one device gives ``sim`` back. ValueError when a slab would be
+    narrower than two horizons. Works the same across processes started with
+    :func:`start_processes`, each building the same ``sim``.
+    """
+    mesh = spatial_mesh(devices)
+    if mesh.size == 1 or sim.mesh is not None:
+        require(sim.mesh is None or sim.mesh == mesh, "sim is already sharded over other devices")
+        return sim
+    require(sim.model.pd_window() is not None, f"only models with PD bonds can be sharded, not {type(sim.model).__name__}")
+    sharding = _dof_sharding(mesh, sim.model)
+    force, history = slab_force(sim.model.pd, sim.state.bonds, mesh)
+    rest = eqx.tree_at(lambda m: m.pd, sim.model, None)
+    model = eqx.tree_at(lambda m: m.pd, jax.tree.map(lambda a: put(a, sharding(a)), rest), force,
+                        is_leaf=lambda x: x is None)
+    state = jax.tree.map(lambda a: put(a, sharding(a)), eqx.tree_at(lambda s: s.bonds, sim.state, None))
+    state = eqx.tree_at(lambda s: s.bonds, state, history, is_leaf=lambda x: x is None)
+    return dataclasses.replace(sim, model=model, state=state, mesh=mesh)
+
+
+def whole_state(sim: Simulation, state: State) -> State:
+    """``state`` with a whole-grid bond history (as one device holds it), readable on every process."""
+    if sim.mesh is None:
+        return state
+    return eqx.tree_at(lambda s: s.bonds, state, _slabbed(sim).whole_history(state.bonds))
+
+
+def placed_state(sim: Simulation, state: State) -> State:
+    """Inverse of :func:`whole_state`: a one-device ``state`` placed as ``sim`` holds its states."""
+    if sim.mesh is None:
+        return state
+    sharding = _dof_sharding(sim.mesh, sim.model)
+    placed = jax.tree.map(lambda a: put(a, sharding(a)), eqx.tree_at(lambda s: s.bonds, state, None))
+    return eqx.tree_at(lambda s: s.bonds, placed, _slabbed(sim).history_slabs(state.bonds), is_leaf=lambda x: x is None)
+
+
+def _slabbed(sim: Simulation) -> SlabbedPDForce:
+    return sim.model.pd_window()[0]
+
+
+#: Environment variables read by :func:`start_processes` when its arguments are None.
+PROCESS_ENV = dict(coordinator="JAXPD_COORDINATOR", num_processes="JAXPD_NUM_PROCESSES", process_id="JAXPD_PROCESS_ID")
+
+
+def start_processes(coordinator: str | None = None, num_processes: int | None = None,
+                    process_id: int | None = None) -> None:
+    """Join the processes of one run (``jax.distributed.initialize``), before any JAX array exists.
+
+    ``coordinator``: ``host:port`` of process 0; ``num_processes``, ``process_id`` (0-based).
+    Each falls back to ``$JAXPD_COORDINATOR``, ``$JAXPD_NUM_PROCESSES``, ``$JAXPD_PROCESS_ID``;
+    with none of them set, JAX reads its cluster's own variables (SLURM, Open MPI). On a CPU the
+    processes talk through gloo.
+    """
+    given = dict(coordinator=coordinator, num_processes=num_processes, process_id=process_id)
+    for key, name in PROCESS_ENV.items():
+        if given[key] is None and os.environ.get(name):
+            given[key] = os.environ[name]
+    for key in ("num_processes", "process_id"):
+        if given[key] is not None:
+            try:
+                given[key] = int(given[key])
+            except ValueError:
+                raise ValueError(f"{key} must be an integer, got {given[key]!r}") from None
+    if given["num_processes"] is not None:
+        require(given["num_processes"] >= 1, f"num_processes must be >= 1, got {given['num_processes']}")
+    if given["process_id"] is not None:
+        require(given["num_processes"] is not None and 0 <= given["process_id"] < given["num_processes"],
+                f"process_id must be in [0, num_processes - 1], got {given['process_id']}")
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    jax.distributed.initialize(coordinator_address=given["coordinator"], num_processes=given["num_processes"],
+                               process_id=given["process_id"])
