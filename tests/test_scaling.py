@@ -37,7 +37,7 @@ TWO_DEVICES = textwrap.dedent("""
         two = jaxpd.run(split, sys.argv[1] + f"/{model}.h5", progress=False, save_fields=True)
         back = jaxpd.read(sys.argv[1] + f"/{model}.h5")
         out[model] = dict(
-            broken=int(one.n_broken[-1]),
+            grown=int(one.n_broken[-1] - one.n_broken[0]),
             damage=same(one.damage, two.damage) and same(one.damage, back.damage),
             n_broken=same(one.n_broken, two.n_broken),
             displacement=same(one.displacement, two.displacement) and same(one.displacement, back.displacement),
@@ -93,7 +93,7 @@ def _two_devices(tmp_path, models: str) -> dict:
 
 
 def _assert_bitwise(r: dict) -> None:
-    assert r["broken"] > 1000, r  # the crack has grown by then
+    assert r["grown"] > 100, r  # the crack has grown by then (pure PD: 2,000 more broken bonds, coupled: 190)
     assert r["damage"] and r["n_broken"] and r["displacement"] and r["bond_intact"], r
     assert r["split"] == "P('x',)"
     assert r["energy"] < 1e-12, r  # a sum in another order: round-off only

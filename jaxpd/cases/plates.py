@@ -8,15 +8,14 @@ editable file.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from jaxpd.cases.references import references
-from jaxpd.checks import require, require_choice, require_finite, require_memory, require_positive
+from jaxpd.checks import require, require_choice, require_finite, require_positive
 from jaxpd.geometry import Lattice, Segment
 from jaxpd.materials import PRESETS, Material
 from jaxpd.problem import Problem, discretise
+from jaxpd.problem.memory import require_fits
 from jaxpd.problem.spec import MATERIAL_FIELDS
 from jaxpd.run import Simulation
 from jaxpd.run.simulation import check_times
@@ -28,24 +27,8 @@ MODELS = ("pd", "coupled")
 PLATE_INTERFACE_X = 46e-3
 #: XFE/PD interface of the Kalthoff–Winkler specimen (m): XFE nodes at x < 43 mm.
 KW_INTERFACE_X = 43e-3
-#: Memory estimate of a build (bytes): per bond slot (bond masks and history, on the host and the
-#: device) and per node (dof fields, dumps kept for the summary, temporaries). A lower bound: it
-#: refuses only builds that cannot fit.
-BYTES_PER_BOND_SLOT, BYTES_PER_NODE = 4, 200
 #: The paper's loads: edge tractions of the glass plates (Pa), impact speed of Kalthoff–Winkler (m/s).
 PAPER_LOADS = {"branching": 12e6, "crack_speed": 14e6, "kalthoff_winkler": 16.5}
-
-
-def _require_memory(lattice: Lattice, horizon: float) -> None:
-    """Refuse a lattice whose bonds cannot fit in the available memory (before building anything).
-
-    Bond slots: the ≈ π m²/2 offsets of half a family (m = δ/Δx) on the lattice padded by m nodes.
-    """
-    m = math.ceil(horizon / lattice.dx)
-    slots = 0.5 * math.pi * (horizon / lattice.dx) ** 2 * (lattice.nx + 2 * m) * (lattice.ny + 2 * m)
-    require_memory(slots * BYTES_PER_BOND_SLOT + lattice.n_nodes * BYTES_PER_NODE,
-                   f"dx = {lattice.dx:g} m and horizon = {horizon:g} m ({lattice.n_nodes:,} nodes, about "
-                   f"{2 * slots:,.0f} bond slots)", "use a larger dx or a smaller horizon")
 
 
 def _lattice(length: float, height: float, dx, horizon, thickness) -> Lattice:
@@ -55,7 +38,7 @@ def _lattice(length: float, height: float, dx, horizon, thickness) -> Lattice:
     require_positive("dx", dx, "m")
     require(horizon >= dx, f"horizon must be >= dx = {dx} m, got {horizon}")
     lattice = Lattice.rectangle(length, height, float(dx), float(thickness))
-    _require_memory(lattice, float(horizon))
+    require_fits(lattice, float(horizon))
     return lattice
 
 

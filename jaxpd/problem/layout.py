@@ -12,6 +12,7 @@ from jaxpd.checks import require
 from jaxpd.geometry import Lattice, Segment
 from jaxpd.materials import PRESETS, Material
 from jaxpd.pd.model import traction_load
+from jaxpd.problem.memory import require_fits
 from jaxpd.problem.shapes import bounds, contains
 from jaxpd.problem.spec import MATERIAL_FIELDS, Problem
 
@@ -218,6 +219,7 @@ def layout(problem: Problem) -> Layout:
     a body without nodes or in several pieces, a crack outside the body, an empty point set."""
     material = material_of(problem.spec["material"])
     lattice = _lattice(problem, float(material.thickness))
+    require_fits(lattice, float(problem.spec["discretisation"]["horizon"]))
     body = _body(problem, lattice)
     cracks, tracked = _cracks(problem, lattice, body)
     sets = {name: _point_set(name, spec, lattice, body, cracks) for name, spec in problem.spec["sets"].items()}
