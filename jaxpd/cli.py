@@ -358,7 +358,8 @@ def _run(args) -> int:
         out = check_output(out, overwrite=args.overwrite)
     sim = _problem_simulation(args, args.name) if problem_file else _case_simulation(args)
     sim = shard(sim, devices)
-    return _finish(lambda: run(sim, out, save_fields=args.save_fields,
+    # the command prints the summary only: no fields kept in memory (a BondTable alone is ~50 bytes per bond)
+    return _finish(lambda: run(sim, out, save_fields=args.save_fields, keep_fields=False,
                                progress=None if not args.quiet and first else False,
                                checkpoint_every=args.checkpoint_every,
                                overwrite=args.overwrite),

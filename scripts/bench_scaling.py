@@ -9,7 +9,8 @@ Prints, as its last line, one JSON object:
   :func:`jaxpd.problem.discretise`). Each row is one fresh process; its steps are timed
   ``--repeats`` times after one compile, the median is reported.
 - ``devices``: paper case 3 (float32) on 1 and on ``--devices`` devices, pure PD and coupled:
-  ms_per_step (median of ``--repeats``) and the ratio one device / several, measured in the same
+  ms_per_step, the median over ``--processes`` fresh processes per device count, run in turn
+  (each the median of ``--repeats``), and the ratio one device / several, measured in the same
   invocation (``XLA_FLAGS=--xla_force_host_platform_device_count=N`` on a CPU).
 - ``command``: with ``--command-dx``, the whole ``jaxpd run`` of that plate (dumps every 50
   steps into an HDF5 file): wall_s, peak_rss_mb, file_mb.
@@ -23,7 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -62,6 +63,13 @@ print(json.dumps(dict(model=model, devices=devices, dx_m=dx, n_nodes=sim.lattice
 """
 
 
+RSS_OF_CHILD = r"""
+import resource, subprocess, sys
+subprocess.run(sys.argv[1:], check=True, capture_output=True)
+print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024)
+"""
+
+
 def measure(args: list, devices: int = 1) -> dict:
     """One fresh process of :data:`WORKER` with ``devices`` CPU devices; its last line is JSON."""
     env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}")
@@ -76,12 +84,14 @@ def command(dx: float, steps: int) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run.h5"
         t0 = time.perf_counter()
-        subprocess.run(["jaxpd", "run", "branching", "--case", "3", "--dx", str(dx), "--horizon", str(4 * dx),
-                        "--dt", str(dt), "--t-end", str(steps * dt), "--dump-interval", str(50 * dt),
-                        "--out", str(out), "--quiet", "--json"], check=True, capture_output=True, text=True)
+        # a fresh parent, so that its children's peak RSS is this command's alone
+        rss = subprocess.run([sys.executable, "-c", RSS_OF_CHILD, "jaxpd", "run", "branching", "--case", "3",
+                              "--dx", str(dx), "--horizon", str(4 * dx), "--dt", str(dt), "--t-end", str(steps * dt),
+                              "--dump-interval", str(50 * dt), "--out", str(out), "--quiet", "--json"],
+                             check=True, capture_output=True, text=True).stdout
         wall = time.perf_counter() - t0
-        rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
-        return dict(dx_m=dx, n_steps=steps, wall_s=wall, peak_rss_mb=rss / 1e6, file_mb=out.stat().st_size / 1e6)
+        return dict(dx_m=dx, n_steps=steps, wall_s=wall, peak_rss_mb=float(rss.strip().splitlines()[-1]) / 1e6,
+                    file_mb=out.stat().st_size / 1e6)
 
 
 def main() -> None:
@@ -91,6 +101,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--devices", type=int, default=2)
     ap.add_argument("--device-steps", type=int, default=400)
+    ap.add_argument("--processes", type=int, default=5, help="fresh processes per device count (medians)")
     ap.add_argument("--command-dx", type=float, default=None)
     ap.add_argument("--out", default=None, help="also write the JSON here (refused if it exists)")
     args = ap.parse_args()
@@ -99,9 +110,13 @@ def main() -> None:
     nodes = [measure([dx, args.steps, args.repeats, 1, "pd"]) for dx in args.dx]
     devices = []
     for model in ("pd", "coupled"):
-        one, several = (measure([0.25e-3, args.device_steps, args.repeats, n, model], n) for n in (1, args.devices))
-        devices.append(dict(model=model, devices=args.devices, ms_per_step_1=one["ms_per_step"],
-                            ms_per_step_n=several["ms_per_step"], speedup=one["ms_per_step"] / several["ms_per_step"]))
+        times = {1: [], args.devices: []}
+        for _ in range(args.processes):  # fresh processes, one device count after the other
+            for n in times:
+                times[n].append(measure([0.25e-3, args.device_steps, args.repeats, n, model], n)["ms_per_step"])
+        one, several = (statistics.median(times[n]) for n in times)
+        devices.append(dict(model=model, devices=args.devices, ms_per_step_1=one, ms_per_step_n=several,
+                            speedup=one / several, runs_1=times[1], runs_n=times[args.devices]))
     result = dict(cpu=os.cpu_count(), nodes=nodes, devices=devices,
                   command=None if args.command_dx is None else command(args.command_dx, args.steps))
     text = json.dumps(result)

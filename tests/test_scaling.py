@@ -23,6 +23,8 @@ TWO_DEVICES = textwrap.dedent("""
     jax.config.update("jax_enable_x64", True)
     import numpy as np
     import jaxpd
+    from jaxpd.io.hdf5 import read_checkpoint
+    from jaxpd.problem.rebuild import simulation_of
     from jaxpd.run.devices import shard
     assert len(jax.devices()) == 2
     out = {}
@@ -46,6 +48,13 @@ TWO_DEVICES = textwrap.dedent("""
             energy=abs(float(sim.model.pd.energy(one.displacement[-1], one.state.bonds))
                        - float(split.model.pd.energy(two.displacement[-1], two.state.bonds)))
             if model == "pd" else 0.0)
+        # the checkpoint is stored as one device holds it, and resumes on two devices
+        saved = read_checkpoint(sys.argv[1] + f"/{model}.h5").leaves
+        out[model]["checkpoint"] = all(same(a, b) for a, b in zip(saved, jax.tree.leaves(one.state)))
+        again = jaxpd.resume(sys.argv[1] + f"/{model}.h5", shard(simulation_of(sys.argv[1] + f"/{model}.h5"), 2),
+                             progress=False)
+        out[model]["resumed"] = same(again.damage, one.damage) and same(split.model.pd.whole_history(
+            again.state.bonds), one.state.bonds)
 
     # a strip periodic in y, with the hard rule and with a sigmoid one: the force and the new history
     lat = jaxpd.Lattice.rectangle(0.03, 0.01, 1e-3, 1e-3)
@@ -95,6 +104,7 @@ def _two_devices(tmp_path, models: str) -> dict:
 def _assert_bitwise(r: dict) -> None:
     assert r["grown"] > 100, r  # the crack has grown by then (pure PD: 2,000 more broken bonds, coupled: 190)
     assert r["damage"] and r["n_broken"] and r["displacement"] and r["bond_intact"], r
+    assert r["checkpoint"] and r["resumed"], r
     assert r["split"] == "P('x',)"
     assert r["energy"] < 1e-12, r  # a sum in another order: round-off only
 

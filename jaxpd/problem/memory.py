@@ -7,15 +7,13 @@ import math
 from jaxpd.checks import require_memory
 from jaxpd.geometry import Lattice
 
-#: Peak memory of a run (bytes), per bond slot and per node, fitted to the peak RSS of pure-PD
-#: float32 runs of 64,000 to 4,096,000 nodes at δ = 4Δx (docs/scaling.md): a slot is one offset
-#: at one node of the padded grid (bond masks, history, their host copies at build time and the
-#: step's temporaries); a node's share covers the dof fields, the dumps kept for the summary and
-#: the lattice's host arrays. Float64 and coupled runs stay within it (a coupled model's bonds
-#: cover its PD window only).
-BYTES_PER_BOND_SLOT, BYTES_PER_NODE = 4, 200
-#: What any JAX process holds before a model exists (bytes): the runtime and compiled programs.
-BASE_BYTES = 0
+#: Peak memory of a run of the `jaxpd` command (bytes), per bond slot and per node, with what the
+#: JAX runtime holds before a model exists: fitted to the peak RSS of pure-PD float32 runs of
+#: 256,000 to 4,096,000 nodes at δ = 4Δx on the CPU (docs/scaling.md; 3.46 GB measured at
+#: 4,096,000 nodes). A slot is one offset at one node of the padded grid: the bond masks and
+#: history on the device, their host copies while building, the step's temporaries. A node's share
+#: covers the dof fields and the damage dumps the summary keeps.
+BYTES_PER_BOND_SLOT, BYTES_PER_NODE, BASE_BYTES = 25, 100, 450e6
 
 
 def memory_estimate(lattice: Lattice, horizon: float) -> float:

@@ -1,9 +1,9 @@
 """Where a run's arrays live: one plate split into column slabs over the devices of one or more
-processes (:mod:`jaxpd.pd.slabs`), and reading them back on the host.
+processes (:mod:`jaxpd.pd.slabs`), and its states moved between that layout and one device's.
 
-The bond arrays, the memory of a PD run, are split; the dof fields of a pure-PD model are split
-with them when the devices divide the lattice's columns (else, and for the coupled model's XFE
-part, they are replicated: every device holds and steps them).
+The bond arrays, the memory of a PD run, are split. The dof fields (``(2, ny, columns)`` grid
+blocks) are split in columns when the devices divide their columns, else replicated, as are the
+coupled model's XFE arrays and enriched dofs: every device holds and steps those (docs/scaling.md).
 """
 
 from __future__ import annotations

@@ -244,6 +244,8 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
     """
     sims = list(sims)
     require(len(sims) > 0, "sweep needs at least one member")
+    require(all(s.mesh is None for s in sims), "sweep members must be on one device each (not jaxpd.shard()ed): "
+            "a sweep spreads its members over the devices itself")
     labels = [f"{s.name}[{k}]" for k, s in enumerate(sims)] if labels is None else list(labels)
     require(len(labels) == len(sims), f"labels must have one entry per member ({len(sims)}), got {len(labels)}")
     require(batch_size is None or (isinstance(batch_size, int) and batch_size >= 1),
