@@ -13,7 +13,7 @@ import pytest
 from runs import cli
 
 import jaxpd
-from jaxpd.pd.slabs import from_slabs, to_columns, to_slabs
+from jaxpd.pd.slabs import from_slabs, join_columns, to_columns, to_slabs
 
 # A child process with two CPU devices: each check runs on one device and on both, in float64.
 TWO_DEVICES = textwrap.dedent("""
@@ -87,10 +87,10 @@ def test_slab_layout_round_trips():
     np.testing.assert_array_equal(np.asarray(from_slabs(slabs, halo, nx)), extended)
     # neighbouring slabs share 2P extended columns
     np.testing.assert_array_equal(slabs[1][..., :2 * halo], slabs[0][..., -2 * halo:])
-    nodes = rng.normal(size=(2, 9, nx))
+    nodes = rng.integers(1, 100, size=(2, 9, nx)).astype(np.int32)
     cols = to_columns(nodes, 6, 4)
     assert cols.shape == (4, 2, 9, 6) and not cols[-1][..., -1].any()
-    np.testing.assert_array_equal(np.concatenate(list(cols), axis=-1)[..., :nx], nodes)
+    np.testing.assert_array_equal(np.asarray(join_columns(cols, nx)), nodes)
 
 
 def _two_devices(tmp_path, models: str) -> dict:

@@ -57,11 +57,15 @@ def to_columns(grid: np.ndarray, width: int, n_devices: int) -> np.ndarray:
     return np.stack(np.split(grid, n_devices, axis=-1))
 
 
+def join_columns(slabs: jnp.ndarray, nx: int) -> jnp.ndarray:
+    """Inverse of :func:`to_columns`: ``(n, ..., w)`` slabs side by side, cut to ``(..., nx)``."""
+    return jnp.moveaxis(slabs, 0, -2).reshape(slabs.shape[1:-1] + (-1,))[..., :nx]
+
+
 def from_slabs(slabs: jnp.ndarray, halo: int, nx: int, fill=0) -> jnp.ndarray:
     """Inverse of :func:`to_slabs`: each slab's own columns, in order, with the grid's halo
     columns (which hold no bond) set to ``fill``."""
-    own = slabs[..., halo : slabs.shape[-1] - halo]
-    joined = jnp.moveaxis(own, 0, -2).reshape(own.shape[1:-1] + (-1,))[..., :nx]
+    joined = join_columns(slabs[..., halo : slabs.shape[-1] - halo], nx)
     return jnp.pad(joined, [(0, 0)] * (joined.ndim - 1) + [(halo, halo)], constant_values=fill)
 
 
@@ -75,8 +79,7 @@ def _joiner(mesh: Mesh, halo: int, nx: int, fill=0):
 @functools.cache
 def _column_joiner(mesh: Mesh, nx: int):
     """``(n, ..., w)`` column slabs → ``(..., nx)``, compiled once, replicated on ``mesh``."""
-    return jax.jit(lambda r: jnp.moveaxis(r, 0, -2).reshape(r.shape[1:-1] + (-1,))[..., :nx],
-                   out_shardings=NamedSharding(mesh, P()))
+    return jax.jit(partial(join_columns, nx=nx), out_shardings=NamedSharding(mesh, P()))
 
 
 class SlabbedPDForce(eqx.Module):
