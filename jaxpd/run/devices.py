@@ -17,8 +17,8 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from jaxpd.checks import require
 from jaxpd.arrays import put
+from jaxpd.checks import require
 from jaxpd.pd.slabs import AXIS, SlabbedPDForce, slab_force
 from jaxpd.run.simulation import Simulation
 from jaxpd.solve import State
@@ -71,9 +71,13 @@ def shard(sim: Simulation, devices=None) -> Simulation:
     rest = eqx.tree_at(lambda m: m.pd, sim.model, None)
     model = eqx.tree_at(lambda m: m.pd, jax.tree.map(lambda a: put(a, sharding(a)), rest), force,
                         is_leaf=lambda x: x is None)
-    state = jax.tree.map(lambda a: put(a, sharding(a)), eqx.tree_at(lambda s: s.bonds, sim.state, None))
-    state = eqx.tree_at(lambda s: s.bonds, state, history, is_leaf=lambda x: x is None)
-    return dataclasses.replace(sim, model=model, state=state, mesh=mesh)
+    return dataclasses.replace(sim, model=model, state=_place(sim.state, sharding, history), mesh=mesh)
+
+
+def _place(state: State, sharding, bonds) -> State:
+    """``state`` with every leaf placed by ``sharding(leaf)`` and its bond history replaced by ``bonds``."""
+    placed = jax.tree.map(lambda a: put(a, sharding(a)), eqx.tree_at(lambda s: s.bonds, state, None))
+    return eqx.tree_at(lambda s: s.bonds, placed, bonds, is_leaf=lambda x: x is None)
 
 
 def whole_state(sim: Simulation, state: State) -> State:
@@ -87,9 +91,7 @@ def placed_state(sim: Simulation, state: State) -> State:
     """Inverse of :func:`whole_state`: a one-device ``state`` placed as ``sim`` holds its states."""
     if sim.mesh is None:
         return state
-    sharding = _dof_sharding(sim.mesh, sim.model)
-    placed = jax.tree.map(lambda a: put(a, sharding(a)), eqx.tree_at(lambda s: s.bonds, state, None))
-    return eqx.tree_at(lambda s: s.bonds, placed, _slabbed(sim).history_slabs(state.bonds), is_leaf=lambda x: x is None)
+    return _place(state, _dof_sharding(sim.mesh, sim.model), _slabbed(sim).history_slabs(state.bonds))
 
 
 def _slabbed(sim: Simulation) -> SlabbedPDForce:
