@@ -221,9 +221,10 @@ def _several_processes(args) -> tuple[bool, int]:
     return several, args.num_processes or int(os.environ.get(PROCESS_ENV["num_processes"]) or 1)
 
 
-def _start_devices(args, devices_per_process: int | None = None) -> None:
+def _start_devices(args, devices_per_process: int | None = None) -> int:
     """Before JAX starts: split the CPU into this process's devices (its share of ``--devices``,
-    or ``devices_per_process``) and join the other processes, if the command has several."""
+    or ``devices_per_process``) and join the other processes, if the command has several.
+    Returns the devices of all processes the run is split over."""
     from jaxpd.run.devices import PROCESS_ENV, start_processes
 
     several, n_processes = _several_processes(args)
@@ -234,6 +235,7 @@ def _start_devices(args, devices_per_process: int | None = None) -> None:
     _split_cpu(devices_per_process)
     if several:
         start_processes(**{key: getattr(args, key) for key in PROCESS_ENV})
+    return devices_per_process * n_processes
 
 
 def _print_summary(summary: dict, as_json: bool) -> None:
@@ -313,7 +315,7 @@ def _problem_simulation(args, path: str):
 
 
 def _run(args) -> int:
-    _start_devices(args)
+    devices = _start_devices(args)
     import jax
 
     from jaxpd.io.output import check_output
@@ -321,7 +323,6 @@ def _run(args) -> int:
     from jaxpd.run import run
     from jaxpd.run.devices import shard
 
-    devices = args.devices or len(jax.devices())
     first = jax.process_index() == 0
 
     if args.resume is not None:

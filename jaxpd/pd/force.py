@@ -70,18 +70,16 @@ class PDForce(eqx.Module):
         """``(force (2, ny, nx) (N), history)`` from the displacement ``up`` already padded by 2P
         (:meth:`BondFamily.pad`, or a slab with its neighbours' columns: :mod:`jaxpd.pd.slabs`)."""
         b = self.bonds
-        p2 = 2 * b.halo
-        u_dtype = up.dtype
 
         def bond(n, force):
             di, dj = b.offsets[n]
             s = b.stretch(up, n)
             h = self.rule.update(history[n], s, self.s_c, b.breakable[n]) if update else history[n]
-            w = self.rule.weight(h, self.s_c, u_dtype)
+            w = self.rule.weight(h, self.s_c, up.dtype)
             f = (b.stiffness[n] * s * w)[None] * b.unit[n][:, None, None]
             return force + b.interior(f) - b.reaction(f, di, dj), (h if update else None)
 
-        zero = jnp.zeros_like(up[:, p2 : up.shape[1] - p2, p2 : up.shape[2] - p2])
+        zero = jnp.zeros_like(b.interior(b.interior(up)))  # (2, ny, nx): 2P off each side
         force, new_history = b.fold(bond, zero, history if update else None)
         return force * self.rows, (new_history if update else history)
 

@@ -76,12 +76,6 @@ def _joiner(mesh: Mesh, halo: int, nx: int, fill=0):
     return jax.jit(partial(from_slabs, halo=halo, nx=nx, fill=fill), out_shardings=NamedSharding(mesh, P()))
 
 
-@functools.cache
-def _column_joiner(mesh: Mesh, nx: int):
-    """``(n, ..., w)`` column slabs → ``(..., nx)``, compiled once, replicated on ``mesh``."""
-    return jax.jit(partial(join_columns, nx=nx), out_shardings=NamedSharding(mesh, P()))
-
-
 class SlabbedPDForce(eqx.Module):
     """A :class:`~jaxpd.pd.PDForce` split into column slabs over ``mesh`` (same methods, same
     results to the bit; the bond history is ``(n, n_off, ny+2P, w+2P)``, see the module).
@@ -122,7 +116,7 @@ class SlabbedPDForce(eqx.Module):
     @property
     def rows(self) -> jnp.ndarray:
         """``(ny, nx)`` PD rows of the window (as :attr:`PDForce.rows`)."""
-        return _column_joiner(self.mesh, self.nx)(self.local.rows)
+        return _joiner(self.mesh, 0, self.nx)(self.local.rows)  # rows have no halo columns
 
     @property
     def bonds(self) -> BondFamily:

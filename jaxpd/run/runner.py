@@ -237,7 +237,7 @@ def _loop(sim: Simulation, state: State, writer, dumps: dict, bonds: BondTable |
     krylov = np.array(krylov, np.int64)
     if progress is None:
         progress = sys.stderr.isatty()
-    paths = _leaf_paths(whole_state(sim, state))
+    paths = _leaf_paths(state)  # the same key paths as the whole state's
     start = time.perf_counter()
     kept = [name for name in FIELDS if name in dumps]
 
@@ -260,8 +260,10 @@ def _loop(sim: Simulation, state: State, writer, dumps: dict, bonds: BondTable |
                               every=checkpoint_every, wall_s=wall + time.perf_counter() - start, krylov=krylov)
 
     done = int(state.step)
-    updates_per_step = 2 * sim.model.counts()["n_bonds"]  # on every process: it reads bond arrays split over them
-    bar = _Progress(sim, done, updates_per_step) if progress and jax.process_index() == 0 else None
+    bar = None
+    if progress or jax.process_count() > 1:  # every process of several counts: it reads bond arrays split over them
+        updates_per_step = 2 * sim.model.counts()["n_bonds"]
+        bar = _Progress(sim, done, updates_per_step) if progress and jax.process_index() == 0 else None
     try:
         raise_for(state.result, int(state.failed_step), sim)
         if not dumps["times"]:
