@@ -189,7 +189,7 @@ def _window(lattice: Lattice, rows: tuple[int, int], cols: tuple[int, int]) -> L
                    origin=(x0 + cols[0] * lattice.dx, y0 + rows[0] * lattice.dx))
 
 
-def _bounds(mask: np.ndarray, grow: int, shape) -> tuple[int, int, int, int]:
+def node_bounds(mask: np.ndarray, grow: int, shape) -> tuple[int, int, int, int]:
     """``(r0, r1, c0, c1)``: the bounding box of ``mask``'s True entries grown by ``grow``, clipped."""
     rows, cols = np.nonzero(mask)
     return (max(0, int(rows.min()) - grow), min(shape[0], int(rows.max()) + 1 + grow),
@@ -206,7 +206,7 @@ def _pd_nodes(lattice: Lattice, pd_region, body: np.ndarray) -> np.ndarray:
     return np.asarray(pd_region, bool) & body
 
 
-def _corners(mask: np.ndarray) -> np.ndarray:
+def element_corners(mask: np.ndarray) -> np.ndarray:
     """Per element ``(ny - 1, nx - 1)``: the values of the node mask at its four corners, stacked first."""
     return np.stack([mask[:-1, :-1], mask[:-1, 1:], mask[1:, 1:], mask[1:, :-1]])
 
@@ -214,10 +214,21 @@ def _corners(mask: np.ndarray) -> np.ndarray:
 def xfe_elements(body: np.ndarray, pd_nodes: np.ndarray) -> np.ndarray:
     """``(ny - 1, nx - 1)`` bool: the XFE elements of a coupled model, the Q4 elements with all four
     corners in the ``body`` and at least one corner not in ``pd_nodes`` (both ``(ny, nx)`` bool)."""
-    return _corners(body).all(axis=0) & _corners(body & ~pd_nodes).any(axis=0)
+    return element_corners(body).all(axis=0) & element_corners(body & ~pd_nodes).any(axis=0)
 
 
-def _kinds(pd_nodes, xfe_nodes, coupling_elements, bonded_to_xfe) -> np.ndarray:
+def bonded_to(nodes: np.ndarray, offsets) -> np.ndarray:
+    """``(ny, nx)`` bool: the nodes within one bond (any of the half-family ``offsets`` or their
+    opposites) of a node of ``nodes``, those included."""
+    m = max(max(abs(di), abs(dj)) for di, dj in offsets)
+    reach = np.zeros((2 * m + 1, 2 * m + 1), bool)
+    reach[m, m] = True
+    for di, dj in offsets:
+        reach[m + dj, m + di] = reach[m - dj, m - di] = True
+    return ndimage.binary_dilation(nodes, structure=reach)
+
+
+def region_kinds(pd_nodes, xfe_nodes, coupling_elements, bonded_to_xfe) -> np.ndarray:
     """Region ids: coupling XFE = XFE corners of coupling elements, coupling PD = PD nodes bonded to an XFE node."""
     kinds = np.full(pd_nodes.shape, REGIONS["pd"], np.int8)
     kinds[xfe_nodes] = REGIONS["xfe"]
@@ -264,13 +275,13 @@ def build_coupled_model(
     pd_nodes = _pd_nodes(lattice, pd_region, body)
     xfe_nodes = body & ~pd_nodes
     xfe_mask = xfe_elements(body, pd_nodes)
-    coupling_elements = xfe_mask & _corners(pd_nodes).any(axis=0)
+    coupling_elements = xfe_mask & element_corners(pd_nodes).any(axis=0)
     m = int(math.ceil(horizon / lattice.dx - 1e-9))
     require(pd_nodes.sum() > 0 and xfe_mask.sum() >= 1,
             f"pd_region must leave both PD nodes ({int(pd_nodes.sum())}) and XFE elements ({int(xfe_mask.sum())})")
     shape = (2,) + lattice.shape
     # PD: the window of PD nodes and the XFE nodes they bond to
-    pd_window = _bounds(pd_nodes, m, lattice.shape)
+    pd_window = node_bounds(pd_nodes, m, lattice.shape)
     r0, r1, c0, c1 = pd_window
     pd_lattice = _window(lattice, (r0, r1), (c0, c1))
     lo = np.asarray(pd_lattice.origin)
@@ -287,7 +298,7 @@ def build_coupled_model(
     if s_c is not None:
         pd, material = pd.with_parameters(material, s_c=s_c)
     # XFE: the elements with an XFE corner, on the window of their corners
-    xr0, xr1, xc0, xc1 = _bounds(xfe_mask, 0, xfe_mask.shape)
+    xr0, xr1, xc0, xc1 = node_bounds(xfe_mask, 0, xfe_mask.shape)
     xfe_window = (xr0, xr1 + 1, xc0, xc1 + 1)
     xfe_lattice = _window(lattice, (xr0, xr1 + 1), (xc0, xc1 + 1))
     layout = classify(xfe_lattice, xfe_mask[xr0:xr1, xc0:xc1], list(cracks))
@@ -302,10 +313,7 @@ def build_coupled_model(
     mask, vel = velocity_bc if velocity_bc is not None else (np.zeros(shape, bool), np.zeros(shape))
     mask = np.asarray(mask, bool) | ~body[None]  # nodes outside the body stay at rest
     zeros_a = jnp.zeros((enrichment.capacity, 2), dtype)
-    reach = np.zeros((2 * m + 1, 2 * m + 1), bool)  # the full family's offsets
-    for di, dj in family.offsets:
-        reach[m + dj, m + di] = reach[m - dj, m - di] = True
-    bonded_to_xfe = ndimage.binary_dilation(xfe_nodes, structure=reach)
+    bonded_to_xfe = bonded_to(xfe_nodes, family.offsets)
 
     def blocks(field, enriched):  # a (2, ny, nx) host field and an enriched block as the three dof blocks
         field = jnp.asarray(np.broadcast_to(field, shape), dtype)
@@ -314,7 +322,7 @@ def build_coupled_model(
     model = CoupledModel(
         material=material, pd_box=pd_window, xfe_box=xfe_window, pd=pd, element_stiffness=k_e,
         enrichment=enrichment, xfe_rows=jnp.asarray(xfe_rows, dtype),
-        kinds=jnp.asarray(_kinds(pd_nodes, xfe_nodes, coupling_elements, bonded_to_xfe)),
+        kinds=jnp.asarray(region_kinds(pd_nodes, xfe_nodes, coupling_elements, bonded_to_xfe)),
         mass=blocks(grid_mass, jnp.broadcast_to(m_a[:, None], zeros_a.shape).astype(dtype)),
         load=blocks(np.zeros(shape) if load is None else load, zeros_a),
         free=blocks(~mask, jnp.ones_like(zeros_a)),

@@ -8,6 +8,7 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
+from jaxpd.adaptive import AdaptiveDivision, AdaptiveOptions
 from jaxpd.checks import require
 from jaxpd.coupling import build_coupled_model
 from jaxpd.coupling.model import xfe_elements
@@ -98,6 +99,7 @@ def discretise(problem: Problem, model: str | None = None, pd_region=None, *, dt
     s_c = problem.spec["material"].get("s_c")
     exists = None if lay.body.all() else lay.body
     horizon = common.pop("horizon")
+    adapt = None
     if kind == "pd":
         built, history = build_model(lay.lattice, material, horizon, no_fail=lay.no_fail, s_c=s_c, exists=exists,
                                      **common)
@@ -105,6 +107,9 @@ def discretise(problem: Problem, model: str | None = None, pd_region=None, *, dt
         require(exists is None, "model.kind = 'xfem' needs a rectangular body (no holes or added shapes)")
         common.pop("partial_volume")  # crack tips inside the body get branch-function enrichment
         built, history = build_xfem_model(lay.lattice, material, tip_enrichment=True, **common)
+    elif kind == "adaptive":
+        adapt = _adaptive(lay, problem, common, horizon, s_c)
+        built, history = adapt.model, adapt.history0
     else:
         _require_tips_in_pd(lay, lay.pd_nodes)
         built, history = build_coupled_model(lay.lattice, material, horizon, lay.pd_nodes, no_fail=lay.no_fail,
@@ -120,6 +125,20 @@ def discretise(problem: Problem, model: str | None = None, pd_region=None, *, dt
                references=problem.spec["references"])
     cfg.update(config or {})
     cfg["problem"] = problem.to_dict()
-    return make_simulation(name or problem.name, built, history, lattice=lay.lattice, dt=float(t["dt"]),
-                           t_end=float(t["t_end"]), dump_interval=float(t["dump_interval"]), cracks=lay.tracked,
-                           config=cfg, allow_unstable=t["allow_unstable"], scheme=t["scheme"])
+    sim = make_simulation(name or problem.name, built, history, lattice=lay.lattice, dt=float(t["dt"]),
+                          t_end=float(t["t_end"]), dump_interval=float(t["dump_interval"]), cracks=lay.tracked,
+                          config=cfg, allow_unstable=t["allow_unstable"], scheme=t["scheme"])
+    if adapt is not None:
+        require(t["scheme"] == "explicit", "model.kind = 'adaptive' runs the explicit scheme only")
+        adapt.start(sim.dump_every, sim.model)
+        sim = dataclasses.replace(sim, adapt=adapt)
+    return sim
+
+
+def _adaptive(lay: Layout, problem: Problem, common: dict, horizon: float, s_c) -> AdaptiveDivision:
+    """The :class:`~jaxpd.adaptive.AdaptiveDivision` of an adaptive run of ``lay``."""
+    tracked = [segments[-1] in lay.tracked for segments in lay.cracks]
+    options = AdaptiveOptions(**problem.spec["model"].get("adaptive", {}))
+    return AdaptiveDivision(lay.lattice, lay.material, horizon, cracks=lay.cracks, tracked=tracked, body=lay.body,
+                            no_fail=lay.no_fail, load=common["load"], velocity_bc=common["velocity_bc"],
+                            partial_volume=common["partial_volume"], s_c=s_c, dtype=common["dtype"], options=options)

@@ -21,7 +21,9 @@ The layout (every length in m, time in s, stress in Pa; `[...]` optional, with i
                  "free" for a free component); [amplitude = {kind = "constant"} | {kind = "ramp",
                  time = t} (0 to 1 over t, then 1) | {kind = "table", times = [...], values = [...]}]
     [no_fail = ["NAME", ...]]                         # point sets whose bonds never break
-    [model]      [kind = "pd" | "xfem" | "coupled"], [pd_region = "NAME" or SHAPE], [dtype = "float32"]
+    [model]      [kind = "pd" | "xfem" | "coupled" | "adaptive"], [pd_region = "NAME" or SHAPE],
+                 [dtype = "float32"], [adaptive = {margin, wake, tube (m), windows, window, switch_every,
+                 element_capacity}] (see :class:`jaxpd.adaptive.AdaptiveOptions`)
     [references] published numbers to compare with (jaxpd.cases.references)
 
 :meth:`Problem.from_dict` checks every key and value and fills the defaults; an unknown key, a
@@ -37,9 +39,10 @@ import math
 
 from jaxpd.checks import require, require_choice
 from jaxpd.materials import PRESETS
+from jaxpd.adaptive.division import AdaptiveOptions
 from jaxpd.problem.shapes import check_shape
 
-MODEL_KINDS = ("pd", "xfem", "coupled")
+MODEL_KINDS = ("pd", "xfem", "coupled", "adaptive")
 LOAD_KINDS = ("traction", "pressure", "body_force", "velocity")
 SET_KINDS = ("box", "circle", "polygon", "edge", "near_edges", "crack_band")
 SIDES = ("left", "right", "bottom", "top")
@@ -54,7 +57,7 @@ _SECTIONS = {
     "material": ("preset",) + MATERIAL_FIELDS + ("s_c",),
     "discretisation": ("dx", "horizon", "partial_volume"),
     "time": ("dt", "t_end", "dump_interval", "scheme", "allow_unstable"),
-    "model": ("kind", "pd_region", "dtype"),
+    "model": ("kind", "pd_region", "dtype", "adaptive"),
 }
 _SECTION_DEFAULTS = {
     "discretisation": {"partial_volume": "full"},
@@ -242,6 +245,9 @@ class Problem:
         elif region is not None:
             check_shape("model.pd_region", region)
         require(m["kind"] != "coupled" or region is not None, "model.pd_region is needed for model.kind = 'coupled'")
+        if "adaptive" in m:
+            _keys("model.adaptive", m["adaptive"], tuple(f.name for f in dataclasses.fields(AdaptiveOptions)))
+            AdaptiveOptions(**m["adaptive"])  # ValueError naming a bad option
         require(isinstance(spec["references"], dict), "references must be a table")
         json.dumps(spec)  # JSON-ready, or a TypeError naming the culprit
         return cls(spec)

@@ -106,12 +106,12 @@ def _bonds(sim: Simulation) -> BondTable | None:
     return None if sim.model.pd_window() is None else bond_table(sim.model, sim.lattice, sim.state.bonds)
 
 
-def _fields(sim: Simulation, state: State, bonds: BondTable | None) -> dict:
+def _fields(model, state: State, bonds: BondTable | None) -> dict:
     """The arrays of :data:`~jaxpd.io.hdf5.FIELDS` at ``state`` (host numpy, the run's dtype)."""
-    out = dict(displacement=to_host(sim.model.grid_displacement(state.u)),
-               velocity=to_host(sim.model.grid_displacement(state.v)))
+    out = dict(displacement=to_host(model.grid_displacement(state.u)),
+               velocity=to_host(model.grid_displacement(state.v)))
     if bonds is not None:
-        out["bond_intact"] = intact_flags(sim.model, state.bonds)
+        out["bond_intact"] = intact_flags(model, state.bonds)
     return out
 
 
@@ -175,6 +175,13 @@ def run(sim: Simulation, out=None, *, save_fields: bool = False, keep_fields: bo
                  krylov=np.zeros(3, np.int64), save_fields=save_fields, progress=progress)
 
 
+def _pieces(chunk: int, every: int | None) -> list[int]:
+    """A chunk of steps cut into runs of ``every`` steps (the last one shorter), or whole."""
+    if every is None:
+        return [chunk]
+    return [every] * (chunk // every) + ([chunk % every] if chunk % every else [])
+
+
 class _OtherProcess:
     """The writer of a process other than 0 in a run split over processes: it gathers what
     process 0 writes (the gathers are collective) and writes nothing."""
@@ -202,6 +209,8 @@ def resume(path, sim: Simulation, *, progress: bool | None = None) -> Result:
     its state does not fit ``sim``, or another process is still writing it. The result has the
     fields (:class:`Result`) when the file saved them, else None.
     """
+    require(sim.adapt is None, "resuming an adaptive run is not supported: the checkpoint keeps the state, not "
+            "the region and crack tracks it was switched with; run it again")
     require_idle(path)
     ckpt = read_checkpoint(path)
     data = read(path)
@@ -248,7 +257,7 @@ def _loop(sim: Simulation, state: State, writer, dumps: dict, bonds: BondTable |
         dumps["times"].append(t)
         dumps["damage"].append(damage)
         dumps["n_broken"].append(int(round(float(n_broken))))
-        fields = _fields(sim, s, bonds) if (kept or save_fields) else {}
+        fields = _fields(model, s, bonds) if (kept or save_fields) else {}
         for name in kept:
             dumps[name].append(fields.get(name))
         if writer is None:
@@ -271,13 +280,16 @@ def _loop(sim: Simulation, state: State, writer, dumps: dict, bonds: BondTable |
         while done < sim.n_steps:
             chunk = min(sim.dump_every, sim.n_steps - done)
             chunk_start = time.perf_counter()
-            solution = simulate(model, state, sim.scheme, sim.dt, n_steps=chunk, adjoint=DirectAdjoint())
-            state = solution.state
-            if "krylov_iterations" in solution.stats:
-                its = to_host(solution.stats["krylov_iterations"])
-                krylov[:2] += (int(its.sum()), its.size)
-                krylov[2] = max(krylov[2], int(its.max()))
-            raise_for(solution.result, int(state.failed_step), sim)
+            for piece in _pieces(chunk, None if sim.adapt is None else sim.adapt.switch_every):
+                solution = simulate(model, state, sim.scheme, sim.dt, n_steps=piece, adjoint=DirectAdjoint())
+                state = solution.state
+                if "krylov_iterations" in solution.stats:
+                    its = to_host(solution.stats["krylov_iterations"])
+                    krylov[:2] += (int(its.sum()), its.size)
+                    krylov[2] = max(krylov[2], int(its.max()))
+                raise_for(solution.result, int(state.failed_step), sim)
+                if sim.adapt is not None:
+                    model, state = sim.adapt.switch(model, state)
             done += chunk
             dump(state)
             if bar is not None:
@@ -286,6 +298,8 @@ def _loop(sim: Simulation, state: State, writer, dumps: dict, bonds: BondTable |
         times, damage = np.asarray(dumps["times"]), np.stack(dumps["damage"])
         summary, histories = summarize_simulation(sim, times, damage,
                                                   wall_s=wall + time.perf_counter() - start, **_krylov_summary(krylov))
+        if sim.adapt is not None:
+            summary["adaptive"] = sim.adapt.report()
         if writer is not None:
             writer.finish(summary)
         for message in summary.get("warnings", []):

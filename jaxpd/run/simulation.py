@@ -35,6 +35,8 @@ class Simulation:
     - ``cracks``: pre-cracks whose growth is tracked (one tracked crack each).
     - ``scheme``: the :class:`~jaxpd.solve.AbstractScheme`.
     - ``mesh``: the device mesh the plate is split over (:func:`jaxpd.shard`), None on one device.
+    - ``adapt``: the :class:`~jaxpd.adaptive.AdaptiveDivision` of an adaptive run (the runner
+      calls its ``switch`` every ``switch_every`` steps), else None.
 
     A simulation made by :func:`jaxpd.problem.discretise` holds its problem in
     ``config["problem"]``, so that its run file can rebuild it (:func:`jaxpd.problem.simulation_of`).
@@ -51,6 +53,7 @@ class Simulation:
     config: dict = dataclasses.field(default_factory=dict)
     scheme: AbstractScheme = CentralDifference()
     mesh: Any = None
+    adapt: Any = None
 
     @property
     def dtype(self) -> str:

@@ -244,6 +244,8 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
     """
     sims = list(sims)
     require(len(sims) > 0, "sweep needs at least one member")
+    require(all(s.adapt is None for s in sims), "sweep members must not be adaptive (model.kind = 'adaptive' "
+            "switches its region on the host between chunks, one run at a time): run them with jaxpd.run")
     require(all(s.mesh is None for s in sims), "sweep members must be on one device each (not jaxpd.shard()ed): "
             "a sweep spreads its members over the devices itself")
     labels = [f"{s.name}[{k}]" for k, s in enumerate(sims)] if labels is None else list(labels)

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxpd.materials import Material
-from jaxpd.xfem.basis import HEAVISIDE_WIDTH, TIP_WIDTH, element_basis, element_rule
+from jaxpd.xfem.basis import HEAVISIDE_WIDTH, TIP_WIDTH, element_basis, element_nodes, element_rule
 from jaxpd.xfem.cut import EnrichmentLayout
 from jaxpd.xfem.element import constitutive_matrix, standard_force, strain_operator
 
@@ -68,7 +68,18 @@ class Enrichment(eqx.Module):
         return (self.heaviside, self.tip)
 
 
-def _block(layout, elements, width, capacity, rows_capacity, D, thickness, order, dtype) -> EnrichedBlock:
+def _heaviside_key(layout, j: int, i: int):
+    """What a Heaviside element's stiffness and mass depend on: its place, its crack piece and which
+    corners are enriched; and its corner nodes and enriched rows (-1 inactive)."""
+    e = layout.element_index[(j, i)]
+    crack = int(layout.element_crack[e])
+    nodes = element_nodes(layout, j, i)
+    rows = np.array([layout.heaviside_row.get((crack, int(n)), -1) for n in nodes])
+    seg = layout.cracks[crack]
+    return (j, i, tuple(seg.start), tuple(seg.end), tuple(rows >= 0)), nodes, rows
+
+
+def _block(layout, elements, width, capacity, rows_capacity, D, thickness, order, dtype, cache=None) -> EnrichedBlock:
     W = 2 * (4 + width)
     nodes = np.full((capacity, 4), layout.lattice.n_nodes, np.int32)
     rows = np.full((capacity, width), rows_capacity, np.int32)
@@ -76,14 +87,23 @@ def _block(layout, elements, width, capacity, rows_capacity, D, thickness, order
     mass = np.zeros((capacity, W))
     area = layout.lattice.dx**2
     for slot, (j, i) in enumerate(elements[:capacity]):
-        points, weights = element_rule(layout, int(j), int(i), order)
-        basis = element_basis(layout, int(j), int(i), points)
-        B = strain_operator(basis.grads, xp=np)  # (q, 3, W)
-        stiffness[slot] = thickness * np.einsum("q,qki,kl,qlj->ij", weights, B, D, B)
-        frac = np.concatenate([np.ones(4), weights @ basis.psi**2 / area])
-        mass[slot] = np.repeat(frac, 2)
-        nodes[slot] = basis.nodes
-        rows[slot] = np.where((basis.rows >= 0) & (basis.rows < rows_capacity), basis.rows, rows_capacity)
+        key, corner_nodes, corner_rows = _heaviside_key(layout, int(j), int(i)) if cache is not None else (None,) * 3
+        if key in (cache or {}):
+            stiffness[slot], mass[slot] = cache[key]
+            element_rows = corner_rows
+            nodes[slot] = corner_nodes
+        else:
+            points, weights = element_rule(layout, int(j), int(i), order)
+            basis = element_basis(layout, int(j), int(i), points)
+            B = strain_operator(basis.grads, xp=np)  # (q, 3, W)
+            stiffness[slot] = thickness * np.einsum("q,qki,kl,qlj->ij", weights, B, D, B)
+            frac = np.concatenate([np.ones(4), weights @ basis.psi**2 / area])
+            mass[slot] = np.repeat(frac, 2)
+            nodes[slot] = basis.nodes
+            element_rows = basis.rows
+            if cache is not None:
+                cache[key] = (stiffness[slot], mass[slot])
+        rows[slot] = np.where((element_rows >= 0) & (element_rows < rows_capacity), element_rows, rows_capacity)
     as_float = lambda x: jnp.asarray(x, dtype=dtype)
     return EnrichedBlock(jnp.asarray(nodes), jnp.asarray(rows), as_float(stiffness), as_float(mass))
 
@@ -98,6 +118,7 @@ def build_enrichment(
     heaviside_order: int = 2,
     tip_order: int = 16,
     dtype=None,
+    element_cache: dict | None = None,
 ) -> Enrichment:
     """Element blocks and the enriched-dof table for ``layout`` (see :func:`jaxpd.xfem.cut.classify`).
 
@@ -110,6 +131,8 @@ def build_enrichment(
     - ``heaviside_order``, ``tip_order``: collapsed Gauss order per sub-triangle (2 is exact for a
       straight cut; tip blocks integrate the non-polynomial branch functions).
     - ``dtype``: float dtype of the arrays (default: jax's default float).
+    - ``element_cache``: a dict kept between calls (host): the Heaviside elements' stiffness and
+      mass by element, crack piece and enriched corners, so a rebuild integrates only new ones.
     """
     lat = layout.lattice
     D = np.asarray(constitutive_matrix(material.E, material.nu, plane_stress, xp=np))
@@ -121,10 +144,10 @@ def build_enrichment(
     cap_t = len(tips) if tip_element_capacity is None else int(tip_element_capacity)
     overflow = layout.n_rows > cap or len(heav) > cap_h or len(tips) > cap_t
     blocks = [
-        _block(layout, els, width, c, cap, D, h, order, dtype)
-        for els, width, c, order in (
-            (heav, HEAVISIDE_WIDTH, cap_h, heaviside_order),
-            (tips, TIP_WIDTH, cap_t, tip_order),
+        _block(layout, els, width, c, cap, D, h, order, dtype, cache)
+        for els, width, c, order, cache in (
+            (heav, HEAVISIDE_WIDTH, cap_h, heaviside_order, element_cache),
+            (tips, TIP_WIDTH, cap_t, tip_order, None),
         )
     ]
     placed = np.zeros_like(layout.element_mask)

@@ -1,0 +1,291 @@
+"""The host side of an adaptive run: where PD is, rebuilt between chunks of the jitted loop.
+
+:class:`AdaptiveDivision` builds the first :class:`~jaxpd.adaptive.AdaptiveModel` and, at each
+switch (every ``switch_every`` steps, called by the runner), follows the tips, converts the wake,
+recomputes the PD region, and rebuilds the model's arrays at their fixed capacities, so the next
+chunk runs the same compiled program. The state is carried over:
+
+* expansion (XFE → PD): ahead of a tip the field is continuous, so the nodes keep their
+  displacement and velocity (REFERENCE.md §9);
+* contraction (PD → XFE): the nodes keep theirs, and the Heaviside rows of newly cut elements get
+  the jump across the path (:func:`~jaxpd.adaptive.cuts.jump_dofs`), so the opening is kept; rows
+  that already existed keep their values; bonds are never restored;
+* the acceleration is recomputed with the new operator.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxpd.adaptive.cuts import jump_dofs, path_layout, rasterise
+from jaxpd.adaptive.model import AdaptiveModel
+from jaxpd.adaptive.region import pack_windows, pd_region
+from jaxpd.adaptive.tracks import CrackTracks
+from jaxpd.arrays import to_host
+from jaxpd.checks import require, require_positive
+from jaxpd.coupling.model import bonded_to, element_corners, region_kinds, xfe_elements
+from jaxpd.geometry import Lattice
+from jaxpd.materials import Material, critical_stretch, micromodulus
+from jaxpd.pd.bonds import build_family
+from jaxpd.pd.breaking import BreakingRule, HardBreaking
+from jaxpd.pd.force import PDForce
+from jaxpd.solve.state import acceleration
+from jaxpd.xfem.element import q4_stiffness
+from jaxpd.xfem.enrichment import build_enrichment
+from jaxpd.xfem.mass import lumped_mass
+from jaxpd.xfem.stability import critical_time_step
+
+
+@dataclasses.dataclass(frozen=True)
+class AdaptiveOptions:
+    """How an adaptive run divides the plate (lengths in m; None: the default).
+
+    - ``margin``: PD radius around each tip (default 3 δ); ``wake``: path farther than this from
+      every tip goes back to XFE (default ``margin`` + 2 δ); ``tube``: PD radius around the path
+      not yet converted and around cracked nodes no path explains (default δ).
+    - ``windows``: PD windows (default 4: the tips of a branched crack and stray damage); ``window``: nodes per
+      side of each (default: what one tip needs, ``(2 margin + wake)/Δx`` plus the horizon).
+    - ``switch_every``: steps between switches (default: the dump interval / 4).
+    - ``element_capacity``: Heaviside-enriched elements the model can hold (default: twice the
+      lattice's rows plus columns, plus the pre-cracks').
+    """
+
+    margin: float | None = None
+    wake: float | None = None
+    tube: float | None = None
+    windows: int = 4
+    window: int | None = None
+    switch_every: int | None = None
+    element_capacity: int | None = None
+
+    def __post_init__(self):
+        for name in ("margin", "wake", "tube"):
+            if getattr(self, name) is not None:
+                require_positive(name, getattr(self, name), "m")
+        for name in ("windows", "window", "switch_every", "element_capacity"):
+            value = getattr(self, name)
+            require(value is None or (isinstance(value, int) and value >= 1),
+                    f"{name} must be an integer >= 1, got {value!r}")
+
+
+def _shifted(a: np.ndarray, di: int, dj: int) -> np.ndarray:
+    """``out[J, I] = a[J + dj, I + di]``, False outside ``a``."""
+    out = np.zeros_like(a)
+    ny, nx = a.shape
+    out[max(0, -dj):ny - max(0, dj), max(0, -di):nx - max(0, di)] = a[max(0, dj):ny + min(0, dj),
+                                                                        max(0, di):nx + min(0, di)]
+    return out
+
+
+class AdaptiveDivision:
+    """The host state of one adaptive run (see the module docstring).
+
+    Built by :func:`jaxpd.problem.discretise` for ``model = "adaptive"``. ``cracks``: every
+    pre-crack as its segments; ``tracked``: which of them grow (their tips are followed);
+    ``load``, ``velocity_bc``: grid patterns as for :func:`~jaxpd.coupling.build_coupled_model`.
+    """
+
+    def __init__(self, lattice: Lattice, material: Material, horizon: float, *, cracks, tracked, body, no_fail,
+                 load, velocity_bc, partial_volume: str, s_c, rule: BreakingRule = HardBreaking(), dtype,
+                 options: AdaptiveOptions):
+        self.lattice, self.material, self.horizon, self.rule = lattice, material, float(horizon), rule
+        self.dtype = jnp.dtype(dtype)
+        self.body = np.asarray(body, bool)
+        dx = lattice.dx
+        margin = options.margin or 3 * horizon
+        self.margin, self.tube = margin, options.tube or horizon
+        self.wake = options.wake or margin + 2 * horizon
+        require(self.wake > self.margin, f"wake ({self.wake:g} m) must exceed margin ({self.margin:g} m): the wake "
+                "is converted behind the PD disc of each tip")
+        self.junction_radius = horizon + 2 * dx
+        self._switch_every = options.switch_every
+        self.switch_every = 1
+        family, alive = build_family(lattice, horizon, micromodulus(material, horizon), partial_volume=partial_volume,
+                                     cracks=tuple(s for c in cracks for s in c), no_fail=no_fail,
+                                     exists=None if self.body.all() else self.body, dtype=self.dtype)
+        self.family = family
+        self._family, self._breakable = np.asarray(family.family), np.asarray(family.breakable)
+        p = family.halo
+        side = options.window or int(math.ceil((2 * margin + self.wake) / dx)) + 2 * p + 4
+        self.window_shape = (min(side, lattice.ny), min(side, lattice.nx))
+        self.n_windows = options.windows
+        self.s_c = jnp.asarray(critical_stretch(material, horizon) if s_c is None else s_c, self.dtype)
+        untracked = [c for c, t in zip(cracks, tracked) if not t]
+        self.fixed_paths = [rasterise([s.start for s in c] + [c[-1].end], lattice) for c in untracked]
+        self.tracks = CrackTracks([c for c, t in zip(cracks, tracked) if t], lattice, first_ident=len(untracked))
+        precut = sum(int(np.ceil(np.hypot(*np.subtract(s.end, s.start)) / dx)) * 2 for c in cracks for s in c)
+        self.element_capacity = options.element_capacity or precut + 2 * (lattice.nx + lattice.ny)
+        self.dof_capacity = 2 * self.element_capacity + 8
+        shape = (2,) + lattice.shape
+        mask, vel = velocity_bc if velocity_bc is not None else (np.zeros(shape, bool), np.zeros(shape))
+        mask = np.asarray(mask, bool) | ~self.body[None]
+        zeros_a = jnp.zeros((self.dof_capacity, 2), self.dtype)
+        grid = lambda f: jnp.asarray(np.broadcast_to(f, shape), self.dtype)  # noqa: E731
+        self.load = (grid(np.zeros(shape) if load is None else load), zeros_a)
+        self.free = (grid(~mask), jnp.ones_like(zeros_a))
+        self.velocity = (grid(np.where(mask, vel, 0.0)), zeros_a)
+        self.k_e = jnp.asarray(jax.jit(q4_stiffness, static_argnums=4)(material.E, material.nu, dx,
+                                                                       material.thickness, True), self.dtype)
+        self._mass = jax.jit(lumped_mass)
+        self._elements: dict = {}  # Heaviside element stiffness and mass, kept over switches
+        self._damage = jax.jit(lambda force, history: force.damage(history))
+        self._restart = jax.jit(acceleration)
+        history = rule.initial(alive, self.dtype)
+        self.history0 = history
+        whole = PDForce(bonds=family, s_c=self.s_c, horizon=jnp.asarray(self.horizon, self.dtype),
+                        rows=jnp.ones(lattice.shape, self.dtype), rule=rule)
+        damage = np.asarray(self._damage(whole, history))
+        self.tracks.convert(damage, self.wake, self.junction_radius)
+        self.pd = pd_region(lattice, self.body, self.tracks, damage, self.paths(), margin=self.margin, tube=self.tube,
+                            junction_radius=self.junction_radius)
+        self.model, self.layout = self._assemble(self.pd, critical_dt=np.asarray(0.0))
+        self.model = dataclasses.replace(self.model, critical_dt=np.asarray(self._stable_dt(self.model, history)))
+        self.events: list[dict] = []
+
+    def start(self, dump_every: int, model: AdaptiveModel) -> None:
+        """Take the run's dump interval (steps; the default switch interval is a quarter of it)
+        and its first model (with the run's load schedule)."""
+        self.switch_every = self._switch_every or max(1, dump_every // 4)
+        self.model = model
+
+    # -- building -------------------------------------------------------------------------------
+    def paths(self) -> list[np.ndarray]:
+        """The crack paths to enrich, indexed by path id: untracked pre-cracks, then the tracks."""
+        out = list(self.fixed_paths)
+        for track in self.tracks.tracks:
+            path = track.path()
+            out.append(rasterise(path, self.lattice) if len(path) > 1 else np.zeros((0, 2)))
+        return out
+
+    def _windows(self, pd: np.ndarray):
+        """``(origins (K, 2), family, breakable (K, n_off, Hw+2P, Ww+2P), rows (K, Hw, Ww))`` host arrays."""
+        b = self.family
+        p = b.halo
+        hw, ww = self.window_shape
+        lat = self.lattice
+        tips = (self.tracks.tips - lat.origin) / lat.dx - 0.5
+        placed = pack_windows(pd, self.window_shape, self.n_windows, p, anchors=tips[:, ::-1])
+        k = self.n_windows
+        origins = np.zeros((k, 2), np.int32)
+        family = np.zeros((k, b.n_offsets, hw + 2 * p, ww + 2 * p), bool)
+        breakable = np.zeros_like(family)
+        rows = np.zeros((k, hw, ww))
+        inside = np.zeros((hw + 2 * p, ww + 2 * p), bool)
+        inside[p:p + hw, p:p + ww] = True
+        for w, ((r0, c0), own) in enumerate(placed):
+            origins[w] = (r0, c0)
+            own_ext = np.pad(own, p)[r0:r0 + hw + 2 * p, c0:c0 + ww + 2 * p]
+            rows[w] = own[r0:r0 + hw, c0:c0 + ww]
+            for n, (di, dj) in enumerate(b.offsets):
+                fam = (self._family[n, r0:r0 + hw + 2 * p, c0:c0 + ww + 2 * p] & inside & _shifted(inside, di, dj)
+                       & (own_ext | _shifted(own_ext, di, dj)))
+                family[w, n] = fam
+                breakable[w, n] = fam & self._breakable[n, r0:r0 + hw + 2 * p, c0:c0 + ww + 2 * p]
+        return origins, family, breakable, rows
+
+    def _assemble(self, pd: np.ndarray, critical_dt):
+        """``(model, layout)`` for the PD nodes ``pd`` ``(ny, nx)`` and the current paths."""
+        lat = self.lattice
+        xfe_nodes = self.body & ~pd
+        elements = xfe_elements(self.body, pd)
+        layout = path_layout(lat, elements, self.paths())
+        require(len(layout.elements) <= self.element_capacity and layout.n_rows <= self.dof_capacity,
+                f"the adaptive model's enriched blocks are full ({len(layout.elements)} cut elements for "
+                f"{self.element_capacity}, {layout.n_rows} enriched rows for {self.dof_capacity}): raise "
+                "element_capacity")
+        enrichment = build_enrichment(layout, self.material, capacity=self.dof_capacity,
+                                      element_capacity=self.element_capacity, tip_element_capacity=0, dtype=self.dtype,
+                                      element_cache=self._elements)
+        xfe_rows = jnp.asarray(xfe_nodes, self.dtype)
+        m_u, m_a = self._mass(self.material, lat.dx, enrichment, xfe_rows)
+        grid_mass = np.where(xfe_nodes, np.asarray(m_u), float(self.material.rho) * lat.volume)
+        origins, family, breakable, rows = self._windows(pd)
+        coupling = elements & element_corners(pd).any(axis=0)
+        kinds = region_kinds(pd, xfe_nodes, coupling, bonded_to(xfe_nodes, self.family.offsets))
+        mass = (jnp.asarray(np.broadcast_to(grid_mass, (2,) + lat.shape), self.dtype),
+                jnp.broadcast_to(m_a[:, None], (self.dof_capacity, 2)).astype(self.dtype))
+        schedule = getattr(getattr(self, "model", None), "schedule", None)
+        model = AdaptiveModel(
+            material=self.material, bonds=self.family, s_c=self.s_c, horizon=jnp.asarray(self.horizon, self.dtype),
+            window_shape=self.window_shape, origins=jnp.asarray(origins), window_family=jnp.asarray(family),
+            window_breakable=jnp.asarray(breakable), window_rows=jnp.asarray(rows, self.dtype), xfe_rows=xfe_rows,
+            element_stiffness=self.k_e, enrichment=enrichment, kinds=jnp.asarray(kinds), mass=mass, load=self.load,
+            free=self.free, velocity=self.velocity, critical_dt=critical_dt, rule=self.rule, schedule=schedule)
+        return model, layout
+
+    def _stable_dt(self, model: AdaptiveModel, history) -> float:
+        """min(Silling–Askari PD step, 0.95 × the power-iteration limit of the first layout) (s)."""
+        pd_dt = self.family.stable_dt(float(self.material.rho) * self.lattice.volume)
+        rng = np.random.default_rng(0)
+        x0 = tuple(jnp.asarray(rng.standard_normal(m.shape), self.dtype) for m in model.mass)
+        power = float(jax.jit(lambda x, mdl: critical_time_step(lambda d: mdl.stiffness(d, history), mdl.mass, x,
+                                                                 200))(x0, model))
+        return min(pd_dt, 0.95 * power)
+
+    # -- switching ------------------------------------------------------------------------------
+    def switch(self, model: AdaptiveModel, state):
+        """``(model, state)`` after following the tips in ``state``: the same ones when the
+        region stays, else the rebuilt model and the carried-over state (module docstring)."""
+        damage = np.asarray(to_host(self._damage(model.pd_window()[0], state.bonds)))
+        old = self.pd
+        self.tracks.update(damage)
+        clearance = self._clearance(old)
+        converted = self.tracks.convert(damage, self.wake, self.junction_radius)
+        paths = self.paths()
+        pd = pd_region(self.lattice, self.body, self.tracks, damage, paths, margin=self.margin, tube=self.tube,
+                       junction_radius=self.junction_radius)
+        if not converted and np.array_equal(pd, old):
+            return model, state
+        new, layout = self._assemble(pd, model.critical_dt)
+        state = self._carry(model, new, layout, state)
+        self.events.append(dict(step=int(state.step), time_s=float(state.t), to_pd=int((pd & ~old).sum()),
+                                to_xfe=int((old & ~pd).sum()), n_pd_nodes=int(pd.sum()),
+                                n_cut_elements=len(layout.elements), dropped_pieces=layout.dropped,
+                                tip_clearance_m=clearance))
+        self.pd, self.layout, self.model = pd, layout, new
+        return new, state
+
+    def report(self) -> dict:
+        """JSON-ready facts of the run so far: every switch (step, time, nodes that turned PD and
+        XFE, PD nodes, cut elements, pieces dropped, tip clearance to the old region's edge in m),
+        the mean PD fraction of the lattice over the switches, and the window layout."""
+        n = self.lattice.n_nodes
+        fractions = [e["n_pd_nodes"] / n for e in self.events] or [float(self.pd.sum()) / n]
+        return dict(switches=self.events, mean_pd_fraction=float(np.mean(fractions)), windows=self.n_windows,
+                    window_nodes=list(self.window_shape), switch_every=self.switch_every,
+                    min_tip_clearance_m=min((e["tip_clearance_m"] for e in self.events), default=None))
+
+    def _clearance(self, pd: np.ndarray) -> float:
+        """Smallest distance (m) from an open tip to a body node outside the PD region ``pd``."""
+        outside = self.lattice.points()[(self.body & ~pd).ravel()]
+        tips = self.tracks.tips
+        if not len(tips) or not len(outside):
+            return float("inf")
+        return float(min(np.min(np.hypot(*(outside - tip).T)) for tip in tips))
+
+    def _carry(self, old: AdaptiveModel, new: AdaptiveModel, layout, state):
+        """``state`` on the new model: grid dofs as they are, enriched rows by (path, node) with the
+        jump of the field on new rows, the acceleration recomputed."""
+        old_rows = {(int(c), int(n)): r for r, (c, n) in enumerate(zip(self.layout.dof_crack, self.layout.dof_node))}
+        keys = list(zip(layout.dof_crack.tolist(), layout.dof_node.tolist()))
+        fresh = [r for r, key in enumerate(keys) if key not in old_rows]
+        carried = [(r, old_rows[key]) for r, key in enumerate(keys) if key in old_rows]
+
+        def enriched(grid, table):
+            grid, table = to_host(grid), to_host(table)
+            out = np.zeros((self.dof_capacity, 2))
+            for r, o in carried:
+                out[r] = table[o]
+            if fresh:
+                out[fresh] = jump_dofs(layout, grid, fresh)
+            return jnp.asarray(out, self.dtype)
+
+        u = (state.u[0], enriched(state.u[0], state.u[1]))
+        v = (state.v[0], enriched(state.v[0], state.v[1]))
+        a, history = self._restart(new, u, state.bonds, state.t)
+        return dataclasses.replace(state, u=u, v=v, a=a, bonds=history)

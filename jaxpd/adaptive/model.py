@@ -1,0 +1,164 @@
+"""The adaptive XFE/PD model: XFE elements over the whole lattice, PD bonds evaluated in a few
+fixed-size windows that the host moves between chunks (the paper's §7 future work, "adaptive
+divisions of XFE and PD regions"; REFERENCE.md §9).
+
+Every array has a fixed capacity, so one compiled step serves a whole run whatever the region:
+
+* the bond history covers the whole lattice ``(n_off, ny+2P, nx+2P)`` (as in pure PD): a bond
+  broken while its ends were PD stays broken when they turn XFE, and the damage of a converted
+  wake stays in the damage map;
+* ``K`` windows of ``(Hw, Ww)`` nodes each, at origins that are data, hold the PD nodes; each
+  window's family is the bonds with an end among its own PD nodes (the other end may be an XFE
+  node or another window's PD node), and only its own PD rows get the force (paper Eq. 31);
+* the XFE part is the Q4 stencil on every element with an XFE corner (a data mask) plus a
+  fixed-capacity block of Heaviside-enriched elements; the standard rows of PD nodes are zeroed
+  (paper Eqs. 32–37), as in :class:`~jaxpd.coupling.CoupledModel`.
+
+Dofs are ``(u (2, ny, nx), a (capacity, 2))`` (m), like :class:`~jaxpd.xfem.XFEMModel`.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxpd.materials import Material
+from jaxpd.model import REGIONS, scale_loads
+from jaxpd.pd.bonds import BondFamily
+from jaxpd.pd.breaking import BreakingRule, HardBreaking
+from jaxpd.pd.force import PDForce
+from jaxpd.schedule import Schedule
+from jaxpd.xfem.enrichment import Enrichment, stiffness_action
+from jaxpd.xfem.model import AbstractLumpedModel, cut_elements
+
+
+class AdaptiveModel(AbstractLumpedModel):
+    """XFEM everywhere, PD in movable windows (final). Built and rebuilt on the host by
+    :class:`jaxpd.adaptive.AdaptiveDivision`.
+
+    **Fields**
+
+    - ``material``; ``bonds``: the whole lattice's :class:`~jaxpd.pd.BondFamily` (its ``family``
+      and ``breakable`` cover every node: damage and broken counts are taken over it).
+    - ``s_c``, ``horizon`` (m), ``rule``: as :class:`~jaxpd.pd.PDForce`.
+    - ``window_shape``: static ``(Hw, Ww)`` nodes of every window; ``origins`` ``(K, 2)`` int32, the
+      lattice row and column of each window's first node.
+    - ``window_family``, ``window_breakable``: ``(K, n_off, Hw+2P, Ww+2P)`` bool, the bonds each
+      window evaluates; ``window_rows``: ``(K, Hw, Ww)`` 0/1, its own PD nodes.
+    - ``xfe_rows``: ``(ny, nx)`` 0/1, the XFE nodes (standard rows kept); ``element_stiffness``
+      ``(8, 8)`` (N/m); ``enrichment`` (``standard_mask`` = the XFE elements).
+    - ``kinds``: ``(ny, nx)`` int8 region ids (:data:`~jaxpd.model.REGIONS`).
+    - ``mass`` (kg), ``load`` (N), ``free``, ``velocity`` (m/s): pairs like the dofs;
+      ``critical_dt`` (s); ``schedule``.
+    """
+
+    material: Material
+    bonds: BondFamily
+    s_c: jnp.ndarray
+    horizon: jnp.ndarray
+    window_shape: tuple[int, int] = eqx.field(static=True)
+    origins: jnp.ndarray
+    window_family: jnp.ndarray
+    window_breakable: jnp.ndarray
+    window_rows: jnp.ndarray
+    xfe_rows: jnp.ndarray
+    element_stiffness: jnp.ndarray
+    enrichment: Enrichment
+    kinds: jnp.ndarray
+    mass: tuple
+    load: tuple
+    free: tuple
+    velocity: tuple
+    critical_dt: jnp.ndarray
+    rule: BreakingRule = HardBreaking()
+    schedule: Schedule | None = None
+
+    @property
+    def n_windows(self) -> int:
+        return self.origins.shape[0]
+
+    def _full_force(self) -> PDForce:
+        """The PD force over the whole lattice (for damage, counts and the bond table; never stepped)."""
+        return PDForce(bonds=self.bonds, s_c=self.s_c, horizon=self.horizon,
+                       rows=jnp.ones(self.kinds.shape, self.dtype), rule=self.rule)
+
+    def _window_force(self, k: int) -> PDForce:
+        b = self.bonds
+        family = BondFamily(offsets=b.offsets, halo=b.halo, unit=b.unit, length=b.length, stiffness=b.stiffness,
+                            family=self.window_family[k], breakable=self.window_breakable[k])
+        return PDForce(bonds=family, s_c=self.s_c, horizon=self.horizon, rows=self.window_rows[k], rule=self.rule)
+
+    def _windows(self, u, history, update: bool):
+        """Bond forces of every window added to ``(2, ny, nx)`` zeros, and the history after breaking."""
+        hw, ww = self.window_shape
+        p = self.bonds.halo
+        broken = self.rule.initial(jnp.zeros((), bool), self.dtype)
+        total = jnp.zeros_like(u)
+        for k in range(self.n_windows):
+            r0, c0 = self.origins[k, 0], self.origins[k, 1]
+            zero = jnp.zeros((), r0.dtype)
+            u_w = jax.lax.dynamic_slice(u, (zero, r0, c0), (2, hw, ww))
+            h_w = jax.lax.dynamic_slice(history, (zero, r0, c0), (history.shape[0], hw + 2 * p, ww + 2 * p))
+            family = self.window_family[k]
+            force = self._window_force(k)
+            f_w, h_new = force.padded_forces(force.bonds.pad(u_w), jnp.where(family, h_w, broken), update)
+            if update:
+                history = jax.lax.dynamic_update_slice(history, jnp.where(family, h_new, h_w), (zero, r0, c0))
+            placed = jax.lax.dynamic_slice(total, (zero, r0, c0), (2, hw, ww)) + f_w
+            total = jax.lax.dynamic_update_slice(total, placed, (zero, r0, c0))
+        return total, history
+
+    def _xfe(self, dofs):
+        return stiffness_action(dofs[0], dofs[1], self.element_stiffness, self.enrichment, self.xfe_rows)
+
+    def internal_force(self, dofs, history):
+        """``(forces, history)``: −K d (N) on both dof blocks, bonds broken first."""
+        f_pd, history = self._windows(dofs[0], history, update=True)
+        k_u, k_a = self._xfe(dofs)
+        return (f_pd - k_u, -k_a), history
+
+    def stiffness(self, dofs, history):
+        """K d (N) with the bond state of ``history`` held fixed."""
+        f_pd, _ = self._windows(dofs[0], history, update=False)
+        k_u, k_a = self._xfe(dofs)
+        return k_u - f_pd, k_a
+
+    def damage(self, history) -> jnp.ndarray:
+        """Damage φ ``(ny, nx)`` over the whole family: PD nodes and every node that once was PD."""
+        return self._full_force().damage(history)
+
+    def n_broken(self, history) -> jnp.ndarray:
+        return self._full_force().n_broken(history)
+
+    def grid_displacement(self, dofs) -> jnp.ndarray:
+        """Nodal displacement ``(..., 2, ny, nx)`` (m): the standard dofs (ψ_i(x_i) = 0)."""
+        return dofs[0]
+
+    def with_parameters(self, *, E=None, s_c=None, G_c=None, load_scale=None) -> "AdaptiveModel":
+        force, material = self._full_force().with_parameters(self.material, E=E, s_c=s_c, G_c=G_c)
+        model = self if E is None else self._scale_elements(E)
+        model = eqx.tree_at(lambda m: (m.bonds, m.s_c, m.material), model, (force.bonds, force.s_c, material))
+        return model if load_scale is None else scale_loads(model, load_scale)
+
+    def parameters(self) -> dict:
+        return dict(E=self.material.E, s_c=self.s_c, G_c=self.material.G_c)
+
+    def pd_window(self):
+        """The whole lattice's bonds (every bond that may ever be PD), from node (0, 0)."""
+        return self._full_force(), (0, 0)
+
+    def with_breaking_rule(self, rule, history):
+        force, history = self._full_force().with_rule(rule, history)
+        return eqx.tree_at(lambda m: m.rule, self, rule), history
+
+    def region(self) -> np.ndarray:
+        return np.asarray(self.kinds, np.int8)
+
+    def counts(self) -> dict:
+        kinds = self.region()
+        pd = int(np.isin(kinds, (REGIONS["pd"], REGIONS["coupling_pd"])).sum())
+        return dict(n_bonds=int(np.asarray(self.window_family).sum()), n_pd_nodes=pd,
+                    n_xfe_nodes=int(np.isin(kinds, (REGIONS["xfe"], REGIONS["coupling_xfe"])).sum()),
+                    n_cut_elements=cut_elements(self.enrichment))

@@ -1,0 +1,154 @@
+"""The PD region of an adaptive run and the windows that hold it (host side, numpy).
+
+The PD nodes are the body nodes within ``margin`` of a crack tip, within ``tube`` of the part of
+each crack path that is not converted yet (where the crack is only broken bonds), within the
+junction radius of a branch point, and within ``tube`` of any cracked node (φ ≥ the tip
+threshold) that no converted path explains, so that no crack is ever glued shut by XFE elements.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+from jaxpd.checks import require
+from jaxpd.geometry import Lattice
+from jaxpd.observe import TIP_THRESHOLD
+
+
+def mark_near(mask: np.ndarray, lattice: Lattice, a, b, radius: float) -> None:
+    """Set ``mask`` ``(ny, nx)`` True at the nodes within ``radius`` (m) of the segment a → b
+    (a point when a = b), in place, looking only at the segment's box."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    x0, y0 = lattice.origin
+    dx = lattice.dx
+    lo = np.floor((np.minimum(a, b) - radius - (x0, y0)) / dx - 0.5).astype(int)
+    hi = np.ceil((np.maximum(a, b) + radius - (x0, y0)) / dx - 0.5).astype(int) + 1
+    c0, r0 = max(lo[0], 0), max(lo[1], 0)
+    c1, r1 = min(hi[0], lattice.nx), min(hi[1], lattice.ny)
+    if c0 >= c1 or r0 >= r1:
+        return
+    gx, gy = np.meshgrid(x0 + (np.arange(c0, c1) + 0.5) * dx, y0 + (np.arange(r0, r1) + 0.5) * dx)
+    d = b - a
+    length2 = float(d @ d)
+    t = np.zeros_like(gx) if length2 == 0 else np.clip(((gx - a[0]) * d[0] + (gy - a[1]) * d[1]) / length2, 0, 1)
+    near = np.hypot(gx - a[0] - t * d[0], gy - a[1] - t * d[1]) <= radius
+    mask[r0:r1, c0:c1] |= near
+
+
+def distance_to_paths(points: np.ndarray, paths) -> np.ndarray:
+    """``(n,)`` distance (m) of ``points`` ``(n, 2)`` to the nearest segment of ``paths`` (inf without any)."""
+    segs = [(a, b) for path in paths for a, b in zip(path[:-1], path[1:])]
+    if not segs or not len(points):
+        return np.full(len(points), np.inf)
+    a = np.asarray([s[0] for s in segs])[None]
+    d = np.asarray([s[1] for s in segs])[None] - a
+    rel = points[:, None] - a
+    t = np.clip(np.sum(rel * d, -1) / np.maximum(np.sum(d * d, -1), 1e-300), 0, 1)
+    return np.min(np.hypot(*np.moveaxis(rel - t[..., None] * d, -1, 0)), axis=1)
+
+
+def pd_region(lattice: Lattice, body: np.ndarray, tracks, damage: np.ndarray, paths, *, margin: float, tube: float,
+              junction_radius: float) -> np.ndarray:
+    """``(ny, nx)`` bool: the PD nodes (module docstring). ``tracks``: the
+    :class:`~jaxpd.adaptive.tracks.CrackTracks`; ``paths``: the converted crack paths (each ``(n, 2)`` m)."""
+    pd = np.zeros(lattice.shape, bool)
+    for track in tracks.tracks:
+        if track.open:
+            mark_near(pd, lattice, track.tip, track.tip, margin)
+        line = track.unconverted()
+        for a, b in zip(line[:-1], line[1:]):
+            mark_near(pd, lattice, a, b, tube)
+    for point in tracks.junctions:
+        mark_near(pd, lattice, point, point, junction_radius)
+    cracked = (np.asarray(damage) >= TIP_THRESHOLD) & ~pd
+    xy = lattice.points()[cracked.ravel()]
+    stray = xy[distance_to_paths(xy, [p for p in paths if len(p) > 1]) > 2 * lattice.dx]
+    for point in stray:
+        mark_near(pd, lattice, point, point, tube)
+    return pd & body
+
+
+def _box(mask: np.ndarray, grow: int) -> tuple[int, int, int, int]:
+    rows, cols = np.nonzero(mask)
+    ny, nx = mask.shape
+    return (max(0, rows.min() - grow), min(ny, rows.max() + 1 + grow), max(0, cols.min() - grow),
+            min(nx, cols.max() + 1 + grow))
+
+
+def _fits(box, shape) -> bool:
+    return box[1] - box[0] <= shape[0] and box[3] - box[2] <= shape[1]
+
+
+def _split(part: np.ndarray, grow: int, shape) -> list[np.ndarray]:
+    """``part`` cut in halves across its longer side until each half's box (grown by ``grow``) fits ``shape``."""
+    box = _box(part, grow)
+    if _fits(box, shape):
+        return [part]
+    rows, cols = np.nonzero(part)
+    if box[1] - box[0] - shape[0] >= box[3] - box[2] - shape[1]:
+        cut = np.median(rows)
+        first = np.zeros_like(part)
+        first[: int(cut) + 1] = part[: int(cut) + 1]
+    else:
+        cut = np.median(cols)
+        first = np.zeros_like(part)
+        first[:, : int(cut) + 1] = part[:, : int(cut) + 1]
+    second = part & ~first
+    if not first.any() or not second.any():
+        return [part]  # one row or column wider than the window: refused by the caller
+    return _split(first, grow, shape) + _split(second, grow, shape)
+
+
+def _by_anchor(part: np.ndarray, anchors: np.ndarray) -> list[np.ndarray]:
+    """``part`` shared among its nearest ``anchors`` ``(k, 2)`` (row, column), the empty shares dropped."""
+    rows, cols = np.nonzero(part)
+    if len(anchors) < 2:
+        return [part]
+    nearest = np.argmin(np.hypot(rows[:, None] - anchors[None, :, 0], cols[:, None] - anchors[None, :, 1]), axis=1)
+    out = []
+    for k in range(len(anchors)):
+        share = np.zeros_like(part)
+        share[rows[nearest == k], cols[nearest == k]] = True
+        if share.any():
+            out.append(share)
+    return out
+
+
+def pack_windows(pd: np.ndarray, shape: tuple[int, int], n_windows: int, grow: int, anchors=()):
+    """Share the PD nodes ``pd`` ``(ny, nx)`` among at most ``n_windows`` windows of ``shape``
+    nodes, each holding its nodes with ``grow`` nodes (their horizon) around them. A piece too
+    big for one window is shared among its nearest ``anchors`` (the tips, ``(k, 2)`` lattice
+    row and column), then cut in halves.
+
+    **Returns** a list of ``((row, column) origin, own (ny, nx) bool)``. ValueError (naming the
+    options to raise) when they need more windows, or a bigger one.
+    """
+    labels, n = ndimage.label(pd, structure=np.ones((3, 3), bool))
+    anchors = np.asarray(anchors, float).reshape(-1, 2)
+    parts = []
+    for k in range(1, n + 1):
+        piece = labels == k
+        shares = [piece] if _fits(_box(piece, grow), shape) else _by_anchor(piece, anchors)
+        parts += [p for share in shares for p in _split(share, grow, shape)]
+    parts.sort(key=lambda p: -int(p.sum()))
+    windows: list[np.ndarray] = []
+    for part in parts:
+        require(_fits(_box(part, grow), shape), f"the PD region has a piece {_box(part, 0)} wider than an adaptive "
+                f"window of {shape[0]} x {shape[1]} nodes less its horizon: raise the window size")
+        for k, own in enumerate(windows):
+            if _fits(_box(own | part, grow), shape):
+                windows[k] = own | part
+                break
+        else:
+            windows.append(part)
+    require(len(windows) <= n_windows, f"the PD region needs {len(windows)} adaptive windows of {shape[0]} x "
+            f"{shape[1]} nodes, the model has {n_windows}: raise windows (or the window size)")
+    ny, nx = pd.shape
+    out = []
+    for own in windows:
+        r0, r1, c0, c1 = _box(own, grow)
+        row = min(max(0, r0 - (shape[0] - (r1 - r0)) // 2), ny - shape[0])
+        col = min(max(0, c0 - (shape[1] - (c1 - c0)) // 2), nx - shape[1])
+        out.append(((row, col), own))
+    return out
