@@ -25,7 +25,7 @@ def test_paper_region_gives_the_coupled_model(x64):
     coupled = jaxpd.discretise(problem)
     sim = jaxpd.discretise(adaptive)
     x, _ = sim.lattice.coordinates()
-    model, _ = sim.adapt._assemble(x >= 46e-3, sim.model.critical_dt)
+    model, _ = sim.adapt._assemble(x >= 46e-3, sim.adapt.paths(), sim.model.critical_dt)
     assert np.array_equal(model.region(), coupled.model.region())
     u = np.random.default_rng(1).standard_normal((2,) + sim.lattice.shape) * 1e-6
     f_coupled, _ = coupled.model.internal_force(coupled.model.grid_dofs(jnp.asarray(u)), coupled.state.bonds)
@@ -111,5 +111,4 @@ def test_switching_run_keeps_one_program_and_never_restores_a_bond():
     assert events and sum(e["to_xfe"] for e in events) > 0 and sum(e["to_pd"] for e in events) > 0
     assert np.all(np.diff(result.n_broken) >= 0)
     assert min(e["tip_clearance_m"] for e in events) > 0
-    x, _ = sim.lattice.coordinates()
     assert result.cracks[0].tips[-1][0][0] > 55e-3  # the crack ran past the pre-crack tip

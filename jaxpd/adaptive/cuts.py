@@ -18,6 +18,7 @@ import numpy as np
 
 from jaxpd.checks import require
 from jaxpd.geometry import Lattice, Segment
+from jaxpd.xfem.basis import element_nodes
 from jaxpd.xfem.cut import HEAVISIDE, EnrichmentLayout, signed_distance
 
 #: Closest a vertex of a rasterised path may come to a lattice node, in units of Δx (a node on a
@@ -86,13 +87,24 @@ class PathLayout(EnrichmentLayout):
     def heaviside_row(self) -> dict[tuple[int, int], int]:
         """``(piece, node) → row`` of the Heaviside rows (the row of the piece's path and node)."""
         by_path = {(int(c), int(n)): r for r, (c, n) in enumerate(zip(self.dof_crack, self.dof_node))}
-        nx = self.lattice.nx
         rows = {}
         for (j, i), piece in zip(self.elements, self.element_crack):
             path = int(self.piece_path[piece])
-            for n in (j * nx + i, j * nx + i + 1, (j + 1) * nx + i + 1, (j + 1) * nx + i):
+            for n in element_nodes(self, int(j), int(i)):
                 rows[(int(piece), int(n))] = by_path[(path, int(n))]
         return rows
+
+    @functools.cached_property
+    def first_piece(self) -> np.ndarray:
+        """``(n_rows,)``: per Heaviside row, the piece of the first cut element holding its node
+        (the piece whose side gives the node's sign)."""
+        first = -np.ones(self.n_rows, int)
+        for (j, i), piece in zip(self.elements, self.element_crack):
+            for n in element_nodes(self, int(j), int(i)):
+                r = self.heaviside_row[(int(piece), int(n))]
+                if first[r] < 0:
+                    first[r] = int(piece)
+        return first
 
 
 def path_layout(lattice: Lattice, element_mask: np.ndarray, paths) -> PathLayout:
@@ -153,15 +165,9 @@ def path_layout(lattice: Lattice, element_mask: np.ndarray, paths) -> PathLayout
 
 def node_signs(layout: PathLayout) -> np.ndarray:
     """``(n_rows,)``: H (±1) of each Heaviside row's node, from the piece of its first cut element."""
-    nx = layout.lattice.nx
     xy = layout.lattice.points()
-    sign = np.zeros(layout.n_rows)
-    for (j, i), piece in zip(layout.elements, layout.element_crack):
-        for n in (j * nx + i, j * nx + i + 1, (j + 1) * nx + i + 1, (j + 1) * nx + i):
-            r = layout.heaviside_row[(int(piece), int(n))]
-            if sign[r] == 0:
-                sign[r] = np.sign(signed_distance(layout.cracks[piece], xy[n])[0])
-    return sign
+    return np.array([np.sign(signed_distance(layout.cracks[piece], xy[node])[0])
+                     for piece, node in zip(layout.first_piece, layout.dof_node)])
 
 
 def jump_dofs(layout: PathLayout, grid: np.ndarray, rows, radius: float = 2.5) -> np.ndarray:
@@ -178,15 +184,10 @@ def jump_dofs(layout: PathLayout, grid: np.ndarray, rows, radius: float = 2.5) -
     xy = lat.points()
     sign = node_signs(layout)
     values = grid.reshape(2, -1)
-    first_piece = {}
-    nx = lat.nx
-    for (j, i), piece in zip(layout.elements, layout.element_crack):
-        for n in (j * nx + i, j * nx + i + 1, (j + 1) * nx + i + 1, (j + 1) * nx + i):
-            first_piece.setdefault(layout.heaviside_row[(int(piece), int(n))], int(piece))
     out = np.zeros((len(rows), 2))
     for k, r in enumerate(rows):
         node = int(layout.dof_node[r])
-        seg = layout.cracks[first_piece[r]]
+        seg = layout.cracks[layout.first_piece[r]]
         phi, _ = signed_distance(seg, xy[node])
         t = np.subtract(seg.end, seg.start) / np.hypot(*np.subtract(seg.end, seg.start))
         mirror = xy[node] - 2 * phi * np.array([-t[1], t[0]])

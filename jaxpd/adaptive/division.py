@@ -141,9 +141,10 @@ class AdaptiveDivision:
                         rows=jnp.ones(lattice.shape, self.dtype), rule=rule)
         damage = np.asarray(self._damage(whole, history))
         self.tracks.convert(damage, self.wake, self.junction_radius)
-        self.pd = pd_region(lattice, self.body, self.tracks, damage, self.paths(), margin=self.margin, tube=self.tube,
+        paths = self.paths()
+        self.pd = pd_region(lattice, self.body, self.tracks, damage, paths, margin=self.margin, tube=self.tube,
                             junction_radius=self.junction_radius)
-        self.model, self.layout = self._assemble(self.pd, critical_dt=np.asarray(0.0))
+        self.model, self.layout = self._assemble(self.pd, paths, critical_dt=np.asarray(0.0))
         self.model = dataclasses.replace(self.model, critical_dt=np.asarray(self._stable_dt(self.model, history)))
         self.events: list[dict] = []
 
@@ -188,12 +189,12 @@ class AdaptiveDivision:
                 breakable[w, n] = fam & self._breakable[n, r0:r0 + hw + 2 * p, c0:c0 + ww + 2 * p]
         return origins, family, breakable, rows
 
-    def _assemble(self, pd: np.ndarray, critical_dt):
-        """``(model, layout)`` for the PD nodes ``pd`` ``(ny, nx)`` and the current paths."""
+    def _assemble(self, pd: np.ndarray, paths, critical_dt):
+        """``(model, layout)`` for the PD nodes ``pd`` ``(ny, nx)`` and the crack ``paths`` (:meth:`paths`)."""
         lat = self.lattice
         xfe_nodes = self.body & ~pd
         elements = xfe_elements(self.body, pd)
-        layout = path_layout(lat, elements, self.paths())
+        layout = path_layout(lat, elements, paths)
         require(len(layout.elements) <= self.element_capacity and layout.n_rows <= self.dof_capacity,
                 f"the adaptive model's enriched blocks are full ({len(layout.elements)} cut elements for "
                 f"{self.element_capacity}, {layout.n_rows} enriched rows for {self.dof_capacity}): raise "
@@ -241,8 +242,8 @@ class AdaptiveDivision:
                        junction_radius=self.junction_radius)
         if not converted and np.array_equal(pd, old):
             return model, state
-        new, layout = self._assemble(pd, model.critical_dt)
-        state = self._carry(model, new, layout, state)
+        new, layout = self._assemble(pd, paths, model.critical_dt)
+        state = self._carry(new, layout, state)
         self.events.append(dict(step=int(state.step), time_s=float(state.t), to_pd=int((pd & ~old).sum()),
                                 to_xfe=int((old & ~pd).sum()), n_pd_nodes=int(pd.sum()),
                                 n_cut_elements=len(layout.elements), dropped_pieces=layout.dropped,
@@ -268,7 +269,7 @@ class AdaptiveDivision:
             return float("inf")
         return float(min(np.min(np.hypot(*(outside - tip).T)) for tip in tips))
 
-    def _carry(self, old: AdaptiveModel, new: AdaptiveModel, layout, state):
+    def _carry(self, new: AdaptiveModel, layout, state):
         """``state`` on the new model: grid dofs as they are, enriched rows by (path, node) with the
         jump of the field on new rows, the acceleration recomputed."""
         old_rows = {(int(c), int(n)): r for r, (c, n) in enumerate(zip(self.layout.dof_crack, self.layout.dof_node))}
