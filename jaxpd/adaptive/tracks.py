@@ -100,13 +100,15 @@ class CrackTracks:
             parent = min(open_tracks, key=lambda t: min(np.hypot(*(np.asarray(t.vertices[-1:] + [t.tip]) - branch_point).T)))
             self._end_at(parent, np.asarray(branch_point, float))
             taken = [t for t in open_tracks if t is not parent]
-            free = [tip for tip in tips if not taken or min(np.hypot(*(tip - t.tip)) for t in taken) > spacing]
-            for tip in free[: len(tips) - len(taken)]:
+            free = [k for k, tip in enumerate(tips)
+                    if not taken or min(np.hypot(*(tip - t.tip)) for t in taken) > spacing]
+            born = free[: len(tips) - len(taken)]
+            for k in born:
                 self.tracks.append(Track(ident=self._next, crack=crack, vertices=[np.asarray(branch_point, float)],
-                                         tip=tip, converted=1))
+                                         tip=tips[k], converted=1))
                 self._next += 1
             open_tracks = taken
-            tips = np.asarray([tip for tip in tips if not any(tip is f for f in free)]).reshape(-1, 2)
+            tips = np.delete(tips, born, axis=0)  # the other open tracks follow the tips left
         for track in open_tracks:  # each open track follows its nearest tip; one that finds none stays
             if not len(tips):
                 break
