@@ -1,5 +1,6 @@
 """The adaptive XFE/PD division (jaxpd.adaptive): its jitted model against the static coupled
-model, the crack-path geometry, the state transfer, the windows, and a switching run."""
+model, the wake read off the bonds, the state transfer, the windows, switches without fracture,
+and switching runs against pure PD."""
 
 import jax.numpy as jnp
 import numpy as np
@@ -8,8 +9,14 @@ import pytest
 import jaxpd
 from jaxpd.adaptive.cuts import NODE_CLEARANCE, jump_dofs, path_layout, rasterise
 from jaxpd.adaptive.division import AdaptiveOptions
+from jaxpd.adaptive.edges import BondGraph
 from jaxpd.adaptive.region import pack_windows
-from jaxpd.geometry import Lattice
+from jaxpd.adaptive.tracks import _centred
+from jaxpd.adaptive.verify import switch_consistency
+from jaxpd.adaptive.wake import Wake
+from jaxpd.geometry import Lattice, Segment
+from jaxpd.materials import duran50, micromodulus
+from jaxpd.pd.bonds import build_family
 from jaxpd.solve import simulate
 
 
@@ -21,11 +28,11 @@ def _problem(dtype="float32", **adaptive):
 def test_paper_region_gives_the_coupled_model(x64):
     """With the paper's region (PD at x >= 46 mm) in one window, the adaptive model's force, masses,
     region ids and the damage of PD nodes are exactly the static coupled model's."""
-    problem, adaptive = _problem("float64", window=1000, windows=1)
+    problem, adaptive = _problem("float64", window=1000, windows=1, lattice_stiffness=False)
     coupled = jaxpd.discretise(problem)
     sim = jaxpd.discretise(adaptive)
     x, _ = sim.lattice.coordinates()
-    model, _ = sim.adapt._assemble(x >= 46e-3, sim.adapt.paths(), sim.model.critical_dt)
+    model, _ = sim.adapt._assemble(x >= 46e-3, sim.model.critical_dt)
     assert np.array_equal(model.region(), coupled.model.region())
     u = np.random.default_rng(1).standard_normal((2,) + sim.lattice.shape) * 1e-6
     f_coupled, _ = coupled.model.internal_force(coupled.model.grid_dofs(jnp.asarray(u)), coupled.state.bonds)
@@ -57,23 +64,73 @@ def test_rasterised_path_runs_edge_to_edge_clear_of_nodes():
                 assert np.all(end - 0.5 >= cell - 1e-9) and np.all(end - 0.5 <= cell + 1 + 1e-9)
 
 
+def _cracked(crack: Segment, nx=20, ny=12, loosen_row=None):
+    """A lattice (Δx = 1, δ = 3) with the bonds across ``crack`` broken, and its :class:`BondGraph`;
+    ``loosen_row``: also break the neighbour bonds from that node row to the one below (a strip
+    loosened from the face, as a fast PD crack leaves)."""
+    lattice = Lattice(nx=nx, ny=ny, dx=1.0, thickness=1.0)
+    family, alive = build_family(lattice, 3.0, micromodulus(duran50(), 3.0), cracks=(crack,), dtype=jnp.float32)
+    weights = np.asarray(alive, float) * np.asarray(family.family)
+    if loosen_row is not None:
+        n = family.offsets.index((0, 1))
+        weights[n, family.halo + loosen_row - 1, family.halo:family.halo + nx] = 0.0
+    return lattice, BondGraph(weights, family.offsets, family.halo, np.ones(lattice.shape, bool))
+
+
 def test_jump_dofs_keep_a_linear_field_with_a_jump():
     """A field linear on each side of a straight crack with a jump J: the enriched dofs are J/2."""
-    lattice = Lattice(nx=20, ny=12, dx=1.0, thickness=1.0)
+    crack = Segment((0.0, 4.3), (20.0, 8.3))  # misses every node
+    lattice, sides = _cracked(crack)
     x, y = lattice.coordinates()
-    above = y > 4.3 + 0.2 * x  # the line misses every node
+    above = y > 4.3 + 0.2 * x
     jump = np.array([2e-3, 5e-3])
     grid = np.stack([1e-4 * x + 2e-4 * y, -3e-4 * x + 1e-4 * y]) + jump[:, None, None] * above
-    path = rasterise([(0.0, 4.3), (20.0, 8.3)], lattice)
-    layout = path_layout(lattice, np.ones((11, 19), bool), [path])
-    dofs = jump_dofs(layout, grid, range(layout.n_rows))
+    wake = Wake(lattice)
+    wake.add_exact([crack.start, crack.end])
+    layout = path_layout(lattice, np.ones((11, 19), bool), wake.pieces())
+    dofs = jump_dofs(layout, grid, range(layout.n_rows), sides)
     np.testing.assert_allclose(dofs, np.broadcast_to(jump / 2, dofs.shape), rtol=1e-9)
 
 
-def test_path_ending_inside_xfe_is_refused():
-    lattice = Lattice(nx=10, ny=10, dx=1.0, thickness=1.0)
-    with pytest.raises(ValueError, match="inside an XFE element"):
-        path_layout(lattice, np.ones((9, 9), bool), [rasterise([(0.0, 4.3), (5.2, 4.3)], lattice)])
+@pytest.mark.parametrize("loosen", [False, True])
+def test_wake_reads_the_crack_off_the_bonds(loosen):
+    """A crack known only by its broken bonds converts to one conforming path through the elements
+    the crack line crosses, also when a strip next to it has lost its neighbour bonds."""
+    crack = Segment((0.0, 7.3), (30.0, 12.3))  # at least 0.05 Δx from every node
+    lattice, sides = _cracked(crack, nx=30, ny=20, loosen_row=12 if loosen else None)
+    exact = Wake(lattice)
+    exact.add_exact([crack.start, crack.end])
+    wake = Wake(lattice)
+    assert wake.convert(np.ones((19, 29), bool), sides)
+    assert set(wake.ends) == set(exact.ends)
+    assert len(set(wake.path.values())) == 1
+    starts, ends = {}, {}
+    for element, (a, b) in wake.ends.items():
+        starts.setdefault(a, []).append(element)
+        ends.setdefault(b, []).append(element)
+    assert sum(edge in ends for edge in starts) == len(wake.ends) - 1  # a chain, end to start
+    assert all(len(v) == 1 for v in starts.values()) and all(len(v) == 1 for v in ends.values())
+
+
+def test_a_crack_tip_stays_unconverted():
+    """The elements at a tip (x = 10.2) are not converted, and the first of them is across the
+    path's open end."""
+    lattice, sides = _cracked(Segment((0.0, 6.0), (10.2, 6.0)), nx=20, ny=12)
+    wake = Wake(lattice)
+    wake.convert(np.ones((11, 19), bool), sides)
+    n = len(wake.ends)  # near the tip the two sides still share the bonds around it
+    assert n >= 6 and set(wake.ends) == {(5, i) for i in range(n)} and (5, 9) not in wake.ends
+    assert wake.beyond_ends() == [(5, n)]
+
+
+def test_tied_tips_are_centred():
+    """Two nodes tied for farthest from the seed, mirror images across the crack line: the tip is
+    their midpoint, on the line."""
+    lattice = Lattice(nx=20, ny=10, dx=1.0, thickness=1.0)
+    damage = np.zeros(lattice.shape)
+    damage[4:6, 8:13] = 0.5  # rows y = 4.5 and 5.5 cracked up to x = 12.5
+    tip = _centred(damage, lattice, Segment((0.0, 5.0), (8.0, 5.0)), np.array([12.5, 5.5]), 2.0)
+    np.testing.assert_allclose(tip, (12.5, 5.0))
 
 
 def test_windows_hold_their_nodes_and_refuse_too_many():
@@ -94,6 +151,8 @@ def test_options_are_checked():
         AdaptiveOptions(margin=-1.0)
     with pytest.raises(ValueError, match="windows"):
         AdaptiveOptions(windows=0)
+    with pytest.raises(ValueError, match="lattice_stiffness must be true or false"):
+        AdaptiveOptions(lattice_stiffness=1)
     _, adaptive = _problem()
     with pytest.raises(ValueError, match="model.adaptive.speed"):
         adaptive.replace(model={"adaptive": {"speed": 1}})
@@ -112,3 +171,31 @@ def test_switching_run_keeps_one_program_and_never_restores_a_bond():
     assert np.all(np.diff(result.n_broken) >= 0)
     assert min(e["tip_clearance_m"] for e in events) > 0
     assert result.cracks[0].tips[-1][0][0] > 55e-3  # the crack ran past the pre-crack tip
+    cut = [e["n_cut_elements"] for e in events]
+    assert np.all(np.diff(cut) >= 0) and max(cut) > cut[0]  # the grown crack's wake became XFE
+
+
+@pytest.mark.slow
+def test_switches_without_fracture_reflect_little(x64):
+    """A pulse crossing a PD disc that grows and shrinks: the reflected amplitude stays below 3 %,
+    and the energy jump at a switch shrinks as the pulse gets smoother (it is the PD/XFE
+    discretisation gap, not the transfer)."""
+    sharp = switch_consistency(width=6e-3, length=80e-3, height=40e-3, radius=10e-3)
+    smooth = switch_consistency(width=12e-3, length=120e-3, height=40e-3, radius=10e-3)
+    assert sharp["reflection"] < 0.03 and smooth["reflection"] < 0.03
+    assert smooth["max_energy_jump"] < 0.6 * sharp["max_energy_jump"]
+
+
+@pytest.mark.slow
+def test_branching_case_2_follows_pure_pd(x64):
+    """Case 2 in float64: the adaptive run branches within 2 mm of pure PD, and its final tips lie
+    within 2 mm of pure PD's."""
+    problem = jaxpd.Problem.from_dict(jaxpd.branching(2, dtype="float64").config["problem"])
+    cracks = {}
+    for kind in ("pd", "adaptive"):
+        result = jaxpd.run(jaxpd.discretise(problem.replace(model={"kind": kind})), progress=False)
+        cracks[kind] = result.cracks[0]
+    pd, adaptive = cracks["pd"], cracks["adaptive"]
+    assert abs(adaptive.branch_point[0] - pd.branch_point[0]) < 2e-3
+    gaps = np.hypot(*(adaptive.tips[-1][:, None] - pd.tips[-1][None]).T)
+    assert len(adaptive.tips[-1]) == len(pd.tips[-1]) == 2 and gaps.min(axis=0).max() < 2e-3

@@ -1,12 +1,13 @@
 """Crack paths as Heaviside-enriched XFE elements (host side, numpy).
 
-A crack path is a polyline (its vertices ``(n, 2)`` (m)). It is *rasterised* onto the Q4 elements:
-its vertices become the points where it crosses the element edges, so each element it crosses
-holds one straight piece from edge to edge (and no kink inside an element, which would be a
-tip). All the pieces of one path share the enriched dofs of their nodes (one Heaviside row per
-path and node), and consecutive pieces meet on a shared edge, so the enriched field is conforming.
-The sign of a node is taken from the piece of the element it belongs to (H = +1 left of the
-piece's direction), as :mod:`jaxpd.xfem.basis` does for a straight crack.
+A crack path is a set of pieces, one straight piece per element from edge to edge (no kink
+inside an element, which would be a tip): a given pre-crack is *rasterised* onto the Q4
+elements (its vertices moved to where it crosses the element edges), a grown crack is read off
+the broken bonds (:mod:`jaxpd.adaptive.wake`). All the pieces of one path share the enriched dofs
+of their nodes (one Heaviside row per path and node), and consecutive pieces meet on a shared
+edge, so the enriched field is conforming. The sign of a node is taken from the piece of the
+element it belongs to (H = +1 left of the piece's direction), as :mod:`jaxpd.xfem.basis` does for
+a straight crack.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import functools
 import numpy as np
 
 from jaxpd.checks import require
-from jaxpd.geometry import Lattice, Segment
+from jaxpd.geometry import Lattice
 from jaxpd.xfem.basis import element_nodes
 from jaxpd.xfem.cut import HEAVISIDE, EnrichmentLayout, signed_distance
 
@@ -75,13 +76,11 @@ def rasterise(points, lattice: Lattice) -> np.ndarray:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class PathLayout(EnrichmentLayout):
-    """An :class:`~jaxpd.xfem.cut.EnrichmentLayout` of rasterised paths: ``cracks`` holds one
-    piece per cut element, ``piece_path`` ``(n_pieces,)`` the path each belongs to, and the
-    Heaviside rows (``dof_crack`` = the path) are shared by the pieces of a path; ``dropped``:
-    pieces left out because their element was cut already."""
+    """An :class:`~jaxpd.xfem.cut.EnrichmentLayout` of crack pieces: ``cracks`` holds one piece
+    per cut element, ``piece_path`` ``(n_pieces,)`` the path each belongs to, and the Heaviside
+    rows (``dof_crack`` = the path) are shared by the pieces of a path."""
 
     piece_path: np.ndarray = None
-    dropped: int = 0
 
     @functools.cached_property
     def heaviside_row(self) -> dict[tuple[int, int], int]:
@@ -107,60 +106,33 @@ class PathLayout(EnrichmentLayout):
         return first
 
 
-def path_layout(lattice: Lattice, element_mask: np.ndarray, paths) -> PathLayout:
-    """The :class:`PathLayout` of rasterised ``paths`` (each ``(n, 2)`` m, see :func:`rasterise`)
-    on the XFE elements ``element_mask`` ``(ny - 1, nx - 1)``.
+def path_layout(lattice: Lattice, element_mask: np.ndarray, pieces) -> PathLayout:
+    """The :class:`PathLayout` of crack ``pieces`` on the XFE elements ``element_mask`` ``(ny - 1, nx - 1)``.
 
-    Each piece of a rasterised path lies in one element (the one holding its midpoint). A path
-    ending strictly inside an XFE element ends in a tip, which the model cannot hold (paper §4):
-    ValueError. An element crossed twice keeps the first piece (``dropped`` counts the others).
+    ``pieces``: ``(element (j, i), segment, path id)`` triples, one per element, each segment
+    running from edge to edge of its element (:meth:`jaxpd.adaptive.wake.Wake.pieces`); those
+    whose element is not XFE are left out.
     """
     mask = np.asarray(element_mask, bool)
-    x0, y0 = lattice.origin
-    dx = lattice.dx
-    tol = 1e-9 * dx
+    kept = sorted((element, segment, path) for element, segment, path in pieces if mask[element])
     cut = -np.ones(mask.shape, int)
-    pieces, piece_path = [], []
-    dropped = 0
-
-    def element_of(point):
-        i, j = int(np.floor((point[0] - x0) / dx - 0.5)), int(np.floor((point[1] - y0) / dx - 0.5))
-        inside = 0 <= j < mask.shape[0] and 0 <= i < mask.shape[1]
-        return (j, i) if inside and mask[j, i] else None
-
-    for p, path in enumerate(paths):
-        path = np.asarray(path, float)
-        for end in path[[0, -1]] if len(path) > 1 else ():
-            rel = (end - (x0, y0)) / dx - 0.5
-            on_line = np.any(np.abs(rel - np.round(rel)) * dx <= tol)
-            require(on_line or element_of(end) is None, f"crack path {p} ends at ({end[0]:.6g}, {end[1]:.6g}) m "
-                    "inside an XFE element: the PD region must hold every crack tip")
-        for a, b in zip(path[:-1], path[1:]):
-            element = element_of((a + b) / 2)
-            if element is None:
-                continue
-            if cut[element] >= 0:  # a second crossing (another path, or this one turning back): the first stays
-                dropped += 1
-                continue
-            cut[element] = len(pieces)
-            pieces.append(Segment(tuple(a), tuple(b)))
-            piece_path.append(p)
+    for k, (element, _, _) in enumerate(kept):
+        cut[element] = k
+    elements = np.asarray([element for element, _, _ in kept], int).reshape(-1, 2)
+    piece_path = np.asarray([path for _, _, path in kept], int)
     nx = lattice.nx
-    ej, ei = np.nonzero(cut >= 0)
-    element_crack = cut[ej, ei]
     dof_node, dof_crack = [], []
-    for p in range(len(paths)):
-        mine = np.asarray(piece_path)[element_crack] == p if len(pieces) else np.zeros(0, bool)
-        j, i = ej[mine], ei[mine]
+    for p in np.unique(piece_path):
+        j, i = elements[piece_path == p].T
         nodes = np.unique(np.concatenate([j * nx + i, j * nx + i + 1, (j + 1) * nx + i + 1, (j + 1) * nx + i]))
         dof_node += list(nodes)
-        dof_crack += [p] * len(nodes)
+        dof_crack += [int(p)] * len(nodes)
     n = len(dof_node)
-    return PathLayout(lattice=lattice, element_mask=mask, cracks=tuple(pieces), cut=cut, tips=(),
+    return PathLayout(lattice=lattice, element_mask=mask, cracks=tuple(s for _, s, _ in kept), cut=cut, tips=(),
                       dof_node=np.asarray(dof_node, int), dof_kind=np.full(n, HEAVISIDE, int),
-                      dof_crack=np.asarray(dof_crack, int), dof_tip=-np.ones(n, int),
-                      elements=np.stack([ej, ei], axis=1), element_crack=element_crack,
-                      element_tip=np.zeros(len(ej), bool), piece_path=np.asarray(piece_path, int), dropped=dropped)
+                      dof_crack=np.asarray(dof_crack, int), dof_tip=-np.ones(n, int), elements=elements,
+                      element_crack=np.arange(len(kept)), element_tip=np.zeros(len(kept), bool),
+                      piece_path=piece_path)
 
 
 def node_signs(layout: PathLayout) -> np.ndarray:
@@ -170,15 +142,22 @@ def node_signs(layout: PathLayout) -> np.ndarray:
                      for piece, node in zip(layout.first_piece, layout.dof_node)])
 
 
-def jump_dofs(layout: PathLayout, grid: np.ndarray, rows, radius: float = 2.5) -> np.ndarray:
+def plane_design(xy: np.ndarray, node: int, other: np.ndarray, dx: float) -> np.ndarray | None:
+    """``(len(other), 3)`` least-squares design of a plane through the nodes ``other`` about
+    ``node`` (``xy`` ``(n, 2)`` m), or None when they do not fix one (fewer than 3, or collinear)."""
+    design = np.column_stack([np.ones(len(other)), (xy[other] - xy[node]) / dx])
+    return design if len(other) >= 3 and np.linalg.matrix_rank(design) == 3 else None
+
+
+def jump_dofs(layout: PathLayout, grid: np.ndarray, rows, sides) -> np.ndarray:
     """Enriched dofs ``(len(rows), 2)`` that keep the opening of a field ``grid`` ``(2, ny, nx)``
     across the paths, for the Heaviside ``rows`` given.
 
     With the shifted Heaviside (u = Σ N_i u_i + Σ N_i (H − H_i) a_i), a_i = [[u]]_i / 2 makes each
     side of an element reproduce that side's field, [[u]] = u⁺ − u⁻ (REFERENCE.md §9: PD→XFE needs
     the enriched dofs from the displacement jump). The other side's field at node i is the
-    least-squares plane through the nodes on that side of the piece within ``radius`` Δx of the
-    node's mirror image (one-sided, so the jump itself is not smeared).
+    least-squares plane through the nodes on the other side near it, told apart by the intact
+    bonds (``sides``: a :class:`~jaxpd.adaptive.edges.BondGraph`), so the jump itself is not smeared.
     """
     lat = layout.lattice
     xy = lat.points()
@@ -187,16 +166,11 @@ def jump_dofs(layout: PathLayout, grid: np.ndarray, rows, radius: float = 2.5) -
     out = np.zeros((len(rows), 2))
     for k, r in enumerate(rows):
         node = int(layout.dof_node[r])
-        seg = layout.cracks[layout.first_piece[r]]
-        phi, _ = signed_distance(seg, xy[node])
-        t = np.subtract(seg.end, seg.start) / np.hypot(*np.subtract(seg.end, seg.start))
-        mirror = xy[node] - 2 * phi * np.array([-t[1], t[0]])
-        near = np.flatnonzero(np.hypot(*(xy - mirror).T) <= radius * lat.dx)
-        other = near[np.sign(signed_distance(seg, xy[near])[0]) == -sign[r]]
-        require(len(other) >= 3, "a crack path has fewer than 3 nodes on one side of it: the body is too thin there")
-        design = np.column_stack([np.ones(len(other)), (xy[other] - xy[node]) / lat.dx])
+        other = sides.other_side(node)
+        design = plane_design(xy, node, other, lat.dx)
+        require(design is not None, "a crack path has too few nodes on one side of it for its opening: the body is "
+                "too thin there")
         coef, *_ = np.linalg.lstsq(design, values[:, other].T, rcond=None)
-        other_side = coef[0]  # the plane at the node itself
-        jump = (values[:, node] - other_side) * sign[r]  # u⁺ − u⁻
+        jump = (values[:, node] - coef[0]) * sign[r]  # u⁺ − u⁻, the other side's plane at the node
         out[k] = jump / 2
     return out

@@ -7,9 +7,11 @@ chunk runs the same compiled program. The state is carried over:
 
 * expansion (XFE → PD): ahead of a tip the field is continuous, so the nodes keep their
   displacement and velocity (REFERENCE.md §9);
-* contraction (PD → XFE): the nodes keep theirs, and the Heaviside rows of newly cut elements get
-  the jump across the path (:func:`~jaxpd.adaptive.cuts.jump_dofs`), so the opening is kept; rows
-  that already existed keep their values; bonds are never restored;
+* contraction (PD → XFE): elements far behind every tip that the crack crosses once become
+  Heaviside-cut XFE elements (:class:`~jaxpd.adaptive.wake.Wake`); the nodes keep their
+  displacement and velocity, and the Heaviside rows of newly cut elements get the jump across
+  the path (:func:`~jaxpd.adaptive.cuts.jump_dofs`), so the opening is kept; rows that already
+  existed keep their values; bonds are never restored;
 * the acceleration is recomputed with the new operator.
 """
 
@@ -18,14 +20,17 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxpd.adaptive.cuts import jump_dofs, path_layout, rasterise
+from jaxpd.adaptive.cuts import jump_dofs, path_layout
 from jaxpd.adaptive.model import AdaptiveModel
-from jaxpd.adaptive.region import pack_windows, pd_region
+from jaxpd.adaptive.region import mark_disc, pack_windows, pd_region
 from jaxpd.adaptive.tracks import CrackTracks
+from jaxpd.adaptive.edges import BondGraph
+from jaxpd.adaptive.wake import Wake
 from jaxpd.arrays import to_host
 from jaxpd.checks import require, require_positive
 from jaxpd.coupling.model import bonded_to, element_corners, region_kinds, xfe_elements
@@ -45,23 +50,28 @@ from jaxpd.xfem.stability import critical_time_step
 class AdaptiveOptions:
     """How an adaptive run divides the plate (lengths in m; None: the default).
 
-    - ``margin``: PD radius around each tip (default 3 δ); ``wake``: path farther than this from
-      every tip goes back to XFE (default ``margin`` + 2 δ); ``tube``: PD radius around the path
-      not yet converted and around cracked nodes no path explains (default δ).
-    - ``windows``: PD windows (default 4: the tips of a branched crack and stray damage); ``window``: nodes per
+    - ``margin``: PD radius around each tip (default 3 δ); ``wake``: elements farther than this
+      from every tip go back to XFE (default ``margin`` + 2 δ); ``tube``: PD radius around the
+      cracked nodes the converted wake does not hold (default δ).
+    - ``windows``: PD windows (default 6: the tips of a branched crack, a junction, stray damage); ``window``: nodes per
       side of each (default: what one tip needs, ``(2 margin + wake)/Δx`` plus the horizon).
     - ``switch_every``: steps between switches (default: the dump interval / 4).
     - ``element_capacity``: Heaviside-enriched elements the model can hold (default: twice the
       lattice's rows plus columns, plus the pre-cracks').
+    - ``lattice_stiffness``: the XFE elements take the bulk stiffness of the PD lattice's bonds
+      (:func:`lattice_stiffness`, e.g. 0.974 E for δ = 4Δx with full volumes), so both parts carry
+      a wave alike and a switch keeps the energy; False: the material's E, as the static coupled
+      model.
     """
 
     margin: float | None = None
     wake: float | None = None
     tube: float | None = None
-    windows: int = 4
+    windows: int = 6
     window: int | None = None
     switch_every: int | None = None
     element_capacity: int | None = None
+    lattice_stiffness: bool = True
 
     def __post_init__(self):
         for name in ("margin", "wake", "tube"):
@@ -71,6 +81,26 @@ class AdaptiveOptions:
             value = getattr(self, name)
             require(value is None or (isinstance(value, int) and value >= 1),
                     f"{name} must be an integer >= 1, got {value!r}")
+        require(isinstance(self.lattice_stiffness, bool), f"lattice_stiffness must be true or false, got "
+                f"{self.lattice_stiffness!r}")
+
+
+def lattice_stiffness(material: Material, horizon: float, dx: float, partial_volume: str) -> float:
+    """C11 of the PD bonds of a lattice node under a uniform strain, over the continuum's 9E/8
+    (plane stress, ν = 1/3): how much stiffer the discrete family is than the micromodulus
+    assumes (dimensionless; < 1 when it is softer). ``horizon``, ``dx`` in m."""
+    p = int(math.ceil(horizon / dx)) + 1
+    lattice = Lattice(nx=4 * p + 1, ny=4 * p + 1, dx=dx, thickness=float(material.thickness))
+    family, alive = build_family(lattice, horizon, micromodulus(material, horizon), partial_volume=partial_volume,
+                                 dtype=jnp.float32)
+    force = PDForce(bonds=family, s_c=jnp.asarray(1.0), horizon=jnp.asarray(horizon), rows=jnp.ones(lattice.shape))
+    x, _ = lattice.coordinates()
+    strain = 1e-4
+    u = jnp.asarray(np.stack([strain * x, np.zeros_like(x)]), jnp.float32)
+    centre = np.zeros(family.family.shape[1:], np.float32)
+    centre[family.halo + 2 * p, family.halo + 2 * p] = 1.0  # the half family of the middle node: its share
+    energy = float(force.padded_energy(family.pad(u), alive, owned=jnp.asarray(centre)))
+    return energy / lattice.volume / (0.5 * 9.0 / 8.0 * float(material.E) * strain ** 2)
 
 
 def _shifted(a: np.ndarray, di: int, dj: int) -> np.ndarray:
@@ -99,8 +129,8 @@ class AdaptiveDivision:
         dx = lattice.dx
         margin = options.margin or 3 * horizon
         self.margin, self.tube = margin, options.tube or horizon
-        self.wake = options.wake or margin + 2 * horizon
-        require(self.wake > self.margin, f"wake ({self.wake:g} m) must exceed margin ({self.margin:g} m): the wake "
+        self.wake_radius = options.wake or margin + 2 * horizon
+        require(self.wake_radius > self.margin, f"wake ({self.wake_radius:g} m) must exceed margin ({self.margin:g} m): the wake "
                 "is converted behind the PD disc of each tip")
         self.junction_radius = horizon + 2 * dx
         self._switch_every = options.switch_every
@@ -111,13 +141,14 @@ class AdaptiveDivision:
         self.family = family
         self._family, self._breakable = np.asarray(family.family), np.asarray(family.breakable)
         p = family.halo
-        side = options.window or int(math.ceil((2 * margin + self.wake) / dx)) + 2 * p + 4
+        side = options.window or int(math.ceil((2 * margin + self.wake_radius) / dx)) + 2 * p + 4
         self.window_shape = (min(side, lattice.ny), min(side, lattice.nx))
         self.n_windows = options.windows
         self.s_c = jnp.asarray(critical_stretch(material, horizon) if s_c is None else s_c, self.dtype)
-        untracked = [c for c, t in zip(cracks, tracked) if not t]
-        self.fixed_paths = [rasterise([s.start for s in c] + [c[-1].end], lattice) for c in untracked]
-        self.tracks = CrackTracks([c for c, t in zip(cracks, tracked) if t], lattice, first_ident=len(untracked))
+        self.wake = Wake(lattice)
+        for c in cracks:
+            self.wake.add_exact([s.start for s in c] + [c[-1].end])
+        self.tracks = CrackTracks([c for c, t in zip(cracks, tracked) if t], lattice)
         precut = sum(int(np.ceil(np.hypot(*np.subtract(s.end, s.start)) / dx)) * 2 for c in cracks for s in c)
         self.element_capacity = options.element_capacity or precut + 2 * (lattice.nx + lattice.ny)
         self.dof_capacity = 2 * self.element_capacity + 8
@@ -129,24 +160,23 @@ class AdaptiveDivision:
         self.load = (grid(np.zeros(shape) if load is None else load), zeros_a)
         self.free = (grid(~mask), jnp.ones_like(zeros_a))
         self.velocity = (grid(np.where(mask, vel, 0.0)), zeros_a)
-        self.k_e = jnp.asarray(jax.jit(q4_stiffness, static_argnums=4)(material.E, material.nu, dx,
+        scale = lattice_stiffness(material, horizon, dx, partial_volume) if options.lattice_stiffness else 1.0
+        self.xfe_material = eqx.tree_at(lambda m: m.E, material, np.asarray(float(material.E) * scale))
+        self.k_e = jnp.asarray(jax.jit(q4_stiffness, static_argnums=4)(self.xfe_material.E, material.nu, dx,
                                                                        material.thickness, True), self.dtype)
         self._mass = jax.jit(lumped_mass)
         self._elements: dict = {}  # Heaviside element stiffness and mass, kept over switches
-        self._damage = jax.jit(lambda force, history: force.damage(history))
+        self._bond_state = jax.jit(lambda force, history: (force.damage(history), force.weights(history)))
         self._restart = jax.jit(acceleration)
         history = rule.initial(alive, self.dtype)
         self.history0 = history
         whole = PDForce(bonds=family, s_c=self.s_c, horizon=jnp.asarray(self.horizon, self.dtype),
                         rows=jnp.ones(lattice.shape, self.dtype), rule=rule)
-        damage = np.asarray(self._damage(whole, history))
-        self.tracks.convert(damage, self.wake, self.junction_radius)
-        paths = self.paths()
-        self.pd = pd_region(lattice, self.body, self.tracks, damage, paths, margin=self.margin, tube=self.tube,
-                            junction_radius=self.junction_radius)
-        self.model, self.layout = self._assemble(self.pd, paths, critical_dt=np.asarray(0.0))
+        self.pd, _, _ = self._divide(whole, history)
+        self.model, self.layout = self._assemble(self.pd, critical_dt=np.asarray(0.0))
         self.model = dataclasses.replace(self.model, critical_dt=np.asarray(self._stable_dt(self.model, history)))
         self.events: list[dict] = []
+        self._first_pd, self._last_step = int(self.pd.sum()), 0
 
     def start(self, dump_every: int, model: AdaptiveModel) -> None:
         """Take the run's dump interval (steps; the default switch interval is a quarter of it)
@@ -154,14 +184,30 @@ class AdaptiveDivision:
         self.switch_every = self._switch_every or max(1, dump_every // 4)
         self.model = model
 
-    # -- building -------------------------------------------------------------------------------
-    def paths(self) -> list[np.ndarray]:
-        """The crack paths to enrich, indexed by path id: untracked pre-cracks, then the tracks."""
-        out = list(self.fixed_paths)
-        for track in self.tracks.tracks:
-            path = track.path()
-            out.append(rasterise(path, self.lattice) if len(path) > 1 else np.zeros((0, 2)))
-        return out
+    # -- dividing -------------------------------------------------------------------------------
+    def _divide(self, force: PDForce, history):
+        """``(pd (ny, nx), converted, sides)`` from the bond ``history``: the tips followed, the
+        wake converted, the PD region; ``converted``: whether the wake grew; ``sides``: the
+        :class:`~jaxpd.adaptive.edges.BondGraph` of the bonds now."""
+        damage, weights = (np.asarray(to_host(a)) for a in self._bond_state(force, history))
+        self.tracks.update(damage)
+        sides = BondGraph(weights, self.family.offsets, self.family.halo, self.body)
+        near = np.zeros(self.lattice.shape, bool)  # no conversion near a tip or a branch point
+        for point in self.tracks.tips:
+            mark_disc(near, self.lattice, point, self.wake_radius)
+        for point in self.tracks.junctions:
+            mark_disc(near, self.lattice, point, self.junction_radius)
+        zone = element_corners(self.body & ~near).all(axis=0)
+        candidates = zone & (sides.element_cuts() > 0)
+        converted = self.wake.convert(candidates, sides)
+        hold = np.zeros(self.lattice.shape, bool)
+        inside = element_corners(self.body).all(axis=0)
+        for j, i in self.wake.crossed(candidates, sides) + self.wake.beyond_ends():
+            if (j, i) not in self.wake.ends and inside[j, i]:  # a tip, a branch, a fragment, an open end
+                hold[j:j + 2, i:i + 2] = True
+        pd = pd_region(self.lattice, self.body, self.tracks, damage, self.wake.nodes(), hold, margin=self.margin,
+                       tube=self.tube, junction_radius=self.junction_radius)
+        return pd, converted, sides
 
     def _windows(self, pd: np.ndarray):
         """``(origins (K, 2), family, breakable (K, n_off, Hw+2P, Ww+2P), rows (K, Hw, Ww))`` host arrays."""
@@ -189,17 +235,17 @@ class AdaptiveDivision:
                 breakable[w, n] = fam & self._breakable[n, r0:r0 + hw + 2 * p, c0:c0 + ww + 2 * p]
         return origins, family, breakable, rows
 
-    def _assemble(self, pd: np.ndarray, paths, critical_dt):
-        """``(model, layout)`` for the PD nodes ``pd`` ``(ny, nx)`` and the crack ``paths`` (:meth:`paths`)."""
+    def _assemble(self, pd: np.ndarray, critical_dt):
+        """``(model, layout)`` for the PD nodes ``pd`` ``(ny, nx)`` and the converted wake."""
         lat = self.lattice
         xfe_nodes = self.body & ~pd
         elements = xfe_elements(self.body, pd)
-        layout = path_layout(lat, elements, paths)
+        layout = path_layout(lat, elements, self.wake.pieces())
         require(len(layout.elements) <= self.element_capacity and layout.n_rows <= self.dof_capacity,
                 f"the adaptive model's enriched blocks are full ({len(layout.elements)} cut elements for "
                 f"{self.element_capacity}, {layout.n_rows} enriched rows for {self.dof_capacity}): raise "
                 "element_capacity")
-        enrichment = build_enrichment(layout, self.material, capacity=self.dof_capacity,
+        enrichment = build_enrichment(layout, self.xfe_material, capacity=self.dof_capacity,
                                       element_capacity=self.element_capacity, tip_element_capacity=0, dtype=self.dtype,
                                       element_cache=self._elements)
         xfe_rows = jnp.asarray(xfe_nodes, self.dtype)
@@ -232,34 +278,39 @@ class AdaptiveDivision:
     def switch(self, model: AdaptiveModel, state):
         """``(model, state)`` after following the tips in ``state``: the same ones when the
         region stays, else the rebuilt model and the carried-over state (module docstring)."""
-        damage = np.asarray(to_host(self._damage(model.pd_window()[0], state.bonds)))
         old = self.pd
-        self.tracks.update(damage)
-        clearance = self._clearance(old)
-        converted = self.tracks.convert(damage, self.wake, self.junction_radius)
-        paths = self.paths()
-        pd = pd_region(self.lattice, self.body, self.tracks, damage, paths, margin=self.margin, tube=self.tube,
-                       junction_radius=self.junction_radius)
+        pd, converted, sides = self._divide(model.pd_window()[0], state.bonds)
+        self._last_step = int(state.step)
         if not converted and np.array_equal(pd, old):
             return model, state
-        new, layout = self._assemble(pd, paths, model.critical_dt)
-        state = self._carry(new, layout, state)
+        return self.move(model, state, pd, sides, tip_clearance_m=self._clearance(old))
+
+    def move(self, model: AdaptiveModel, state, pd: np.ndarray, sides=None, **facts):
+        """``(model, state)`` with the PD nodes ``pd`` ``(ny, nx)`` bool and the wake as it is: the
+        model rebuilt and the state carried over (module docstring), the switch logged with
+        ``facts``. ``sides`` (:class:`~jaxpd.adaptive.edges.BondGraph`) is needed when new
+        Heaviside rows appear."""
+        old = self.pd
+        new, layout = self._assemble(pd, model.critical_dt)
+        state = self._carry(new, layout, state, sides)
         self.events.append(dict(step=int(state.step), time_s=float(state.t), to_pd=int((pd & ~old).sum()),
                                 to_xfe=int((old & ~pd).sum()), n_pd_nodes=int(pd.sum()),
-                                n_cut_elements=len(layout.elements), dropped_pieces=layout.dropped,
-                                tip_clearance_m=clearance))
+                                n_cut_elements=len(layout.elements), **facts))
         self.pd, self.layout, self.model = pd, layout, new
         return new, state
 
     def report(self) -> dict:
         """JSON-ready facts of the run so far: every switch (step, time, nodes that turned PD and
-        XFE, PD nodes, cut elements, pieces dropped, tip clearance to the old region's edge in m),
-        the mean PD fraction of the lattice over the switches, and the window layout."""
-        n = self.lattice.n_nodes
-        fractions = [e["n_pd_nodes"] / n for e in self.events] or [float(self.pd.sum()) / n]
-        return dict(switches=self.events, mean_pd_fraction=float(np.mean(fractions)), windows=self.n_windows,
+        XFE, PD nodes, cut elements, tip clearance to the old region's edge in m), the mean PD
+        fraction of the lattice over the steps, and the window layout."""
+        steps = [0] + [e["step"] for e in self.events] + [max(self._last_step, *(e["step"] for e in self.events), 0)]
+        counts = [self._first_pd] + [e["n_pd_nodes"] for e in self.events]
+        held = np.diff(steps)
+        mean = float(np.dot(held, counts) / held.sum()) if held.sum() else float(counts[-1])
+        return dict(switches=self.events, mean_pd_fraction=mean / self.lattice.n_nodes, windows=self.n_windows,
                     window_nodes=list(self.window_shape), switch_every=self.switch_every,
-                    min_tip_clearance_m=min((e["tip_clearance_m"] for e in self.events), default=None))
+                    min_tip_clearance_m=min((e["tip_clearance_m"] for e in self.events if "tip_clearance_m" in e),
+                                            default=None))
 
     def _clearance(self, pd: np.ndarray) -> float:
         """Smallest distance (m) from an open tip to a body node outside the PD region ``pd``."""
@@ -269,9 +320,9 @@ class AdaptiveDivision:
             return float("inf")
         return float(min(np.min(np.hypot(*(outside - tip).T)) for tip in tips))
 
-    def _carry(self, new: AdaptiveModel, layout, state):
+    def _carry(self, new: AdaptiveModel, layout, state, sides):
         """``state`` on the new model: grid dofs as they are, enriched rows by (path, node) with the
-        jump of the field on new rows, the acceleration recomputed."""
+        jump of the field across the crack (``sides``) on new rows, the acceleration recomputed."""
         old_rows = {(int(c), int(n)): r for r, (c, n) in enumerate(zip(self.layout.dof_crack, self.layout.dof_node))}
         keys = list(zip(layout.dof_crack.tolist(), layout.dof_node.tolist()))
         fresh = [r for r, key in enumerate(keys) if key not in old_rows]
@@ -283,7 +334,7 @@ class AdaptiveDivision:
             for r, o in carried:
                 out[r] = table[o]
             if fresh:
-                out[fresh] = jump_dofs(layout, grid, fresh)
+                out[fresh] = jump_dofs(layout, grid, fresh, sides)
             return jnp.asarray(out, self.dtype)
 
         u = (state.u[0], enriched(state.u[0], state.u[1]))

@@ -1,9 +1,11 @@
 """The PD region of an adaptive run and the windows that hold it (host side, numpy).
 
-The PD nodes are the body nodes within ``margin`` of a crack tip, within ``tube`` of the part of
-each crack path that is not converted yet (where the crack is only broken bonds), within the
-junction radius of a branch point, and within ``tube`` of any cracked node (φ ≥ the tip
-threshold) that no converted path explains, so that no crack is ever glued shut by XFE elements.
+The PD nodes are the body nodes within ``margin`` of a crack tip, within the junction radius of
+a branch point, and within ``tube`` of the nodes the converted wake cannot hold
+(:mod:`jaxpd.adaptive.wake`): those of elements where the crack is not a single piece, those
+across the open ends of its paths, and every cracked node (φ ≥ the tip threshold) farther than
+2 Δx from a converted element. So the crack between the tips and the converted wake stays PD, and
+no crack is ever glued shut by an XFE element.
 """
 
 from __future__ import annotations
@@ -16,56 +18,44 @@ from jaxpd.geometry import Lattice
 from jaxpd.observe import TIP_THRESHOLD
 
 
-def mark_near(mask: np.ndarray, lattice: Lattice, a, b, radius: float) -> None:
-    """Set ``mask`` ``(ny, nx)`` True at the nodes within ``radius`` (m) of the segment a → b
-    (a point when a = b), in place, looking only at the segment's box."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
+def mark_disc(mask: np.ndarray, lattice: Lattice, centre, radius: float) -> None:
+    """Set ``mask`` ``(ny, nx)`` True at the nodes within ``radius`` (m) of ``centre`` ``(2,)`` (m),
+    in place, looking only at the disc's box."""
+    centre = np.asarray(centre, float)
     x0, y0 = lattice.origin
     dx = lattice.dx
-    lo = np.floor((np.minimum(a, b) - radius - (x0, y0)) / dx - 0.5).astype(int)
-    hi = np.ceil((np.maximum(a, b) + radius - (x0, y0)) / dx - 0.5).astype(int) + 1
+    lo = np.floor((centre - radius - (x0, y0)) / dx - 0.5).astype(int)
+    hi = np.ceil((centre + radius - (x0, y0)) / dx - 0.5).astype(int) + 1
     c0, r0 = max(lo[0], 0), max(lo[1], 0)
     c1, r1 = min(hi[0], lattice.nx), min(hi[1], lattice.ny)
     if c0 >= c1 or r0 >= r1:
         return
     gx, gy = np.meshgrid(x0 + (np.arange(c0, c1) + 0.5) * dx, y0 + (np.arange(r0, r1) + 0.5) * dx)
-    d = b - a
-    length2 = float(d @ d)
-    t = np.zeros_like(gx) if length2 == 0 else np.clip(((gx - a[0]) * d[0] + (gy - a[1]) * d[1]) / length2, 0, 1)
-    near = np.hypot(gx - a[0] - t * d[0], gy - a[1] - t * d[1]) <= radius
-    mask[r0:r1, c0:c1] |= near
+    mask[r0:r1, c0:c1] |= np.hypot(gx - centre[0], gy - centre[1]) <= radius
 
 
-def distance_to_paths(points: np.ndarray, paths) -> np.ndarray:
-    """``(n,)`` distance (m) of ``points`` ``(n, 2)`` to the nearest segment of ``paths`` (inf without any)."""
-    segs = [(a, b) for path in paths for a, b in zip(path[:-1], path[1:])]
-    if not segs or not len(points):
-        return np.full(len(points), np.inf)
-    a = np.asarray([s[0] for s in segs])[None]
-    d = np.asarray([s[1] for s in segs])[None] - a
-    rel = points[:, None] - a
-    t = np.clip(np.sum(rel * d, -1) / np.maximum(np.sum(d * d, -1), 1e-300), 0, 1)
-    return np.min(np.hypot(*np.moveaxis(rel - t[..., None] * d, -1, 0)), axis=1)
+def disc(radius_nodes: float) -> np.ndarray:
+    """``(2k+1, 2k+1)`` bool: the lattice offsets within ``radius_nodes`` node spacings of the centre."""
+    k = int(np.floor(radius_nodes + 1e-9))
+    j, i = np.mgrid[-k:k + 1, -k:k + 1]
+    return np.hypot(i, j) <= radius_nodes + 1e-9
 
 
-def pd_region(lattice: Lattice, body: np.ndarray, tracks, damage: np.ndarray, paths, *, margin: float, tube: float,
-              junction_radius: float) -> np.ndarray:
+def pd_region(lattice: Lattice, body: np.ndarray, tracks, damage: np.ndarray, converted: np.ndarray,
+              hold: np.ndarray, *, margin: float, tube: float, junction_radius: float) -> np.ndarray:
     """``(ny, nx)`` bool: the PD nodes (module docstring). ``tracks``: the
-    :class:`~jaxpd.adaptive.tracks.CrackTracks`; ``paths``: the converted crack paths (each ``(n, 2)`` m)."""
+    :class:`~jaxpd.adaptive.tracks.CrackTracks`; ``damage`` ``(ny, nx)``; ``converted``
+    ``(ny, nx)`` bool: the nodes of the converted elements; ``hold`` ``(ny, nx)`` bool: nodes
+    that must stay PD (unconverted crossings and the elements across the paths' open ends)."""
     pd = np.zeros(lattice.shape, bool)
-    for track in tracks.tracks:
-        if track.open:
-            mark_near(pd, lattice, track.tip, track.tip, margin)
-        line = track.unconverted()
-        for a, b in zip(line[:-1], line[1:]):
-            mark_near(pd, lattice, a, b, tube)
+    for tip in tracks.tips:
+        mark_disc(pd, lattice, tip, margin)
     for point in tracks.junctions:
-        mark_near(pd, lattice, point, point, junction_radius)
-    cracked = (np.asarray(damage) >= TIP_THRESHOLD) & ~pd
-    xy = lattice.points()[cracked.ravel()]
-    stray = xy[distance_to_paths(xy, [p for p in paths if len(p) > 1]) > 2 * lattice.dx]
-    for point in stray:
-        mark_near(pd, lattice, point, point, tube)
+        mark_disc(pd, lattice, point, junction_radius)
+    explained = ndimage.binary_dilation(converted, structure=np.ones((5, 5), bool))
+    loose = hold | ((np.asarray(damage) >= TIP_THRESHOLD) & ~explained)
+    if loose.any():
+        pd |= ndimage.binary_dilation(loose, structure=disc(tube / lattice.dx))
     return pd & body
 
 

@@ -23,7 +23,7 @@ The layout (every length in m, time in s, stress in Pa; `[...]` optional, with i
     [no_fail = ["NAME", ...]]                         # point sets whose bonds never break
     [model]      [kind = "pd" | "xfem" | "coupled" | "adaptive"], [pd_region = "NAME" or SHAPE],
                  [dtype = "float32"], [adaptive = {margin, wake, tube (m), windows, window, switch_every,
-                 element_capacity}] (see :class:`jaxpd.adaptive.AdaptiveOptions`)
+                 element_capacity, lattice_stiffness}] (see :class:`jaxpd.adaptive.AdaptiveOptions`)
     [references] published numbers to compare with (jaxpd.cases.references)
 
 :meth:`Problem.from_dict` checks every key and value and fills the defaults; an unknown key, a

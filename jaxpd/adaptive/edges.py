@@ -1,0 +1,132 @@
+"""Lattice neighbour bonds as the edges of the Q4 mesh through the node centres (host side, numpy).
+
+The bond between two lattice neighbours (one Δx apart) is an element edge, so the broken ones
+say where a PD crack may cross the mesh; :class:`BondGraph` says which nodes it really keeps apart.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from jaxpd.geometry import Lattice
+
+#: An edge: ``("h", j, i)`` joins nodes (j, i) and (j, i + 1); ``("v", j, i)`` joins (j, i) and (j + 1, i).
+Edge = tuple
+
+
+def broken_edges(weights: np.ndarray, offsets, halo: int, body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(across (ny, nx - 1), up (ny - 1, nx))`` bool: the neighbour bonds between body nodes
+    that are broken (weight below 1/2), from the bond ``weights`` ``(n_off, ny+2P, nx+2P)`` of the
+    whole lattice (zero outside the family, :meth:`jaxpd.pd.PDForce.weights`)."""
+    ny, nx = body.shape
+    h, v = offsets.index((1, 0)), offsets.index((0, 1))
+    p = halo
+    across = (weights[h, p:p + ny, p:p + nx - 1] < 0.5) & body[:, :-1] & body[:, 1:]
+    up = (weights[v, p:p + ny - 1, p:p + nx] < 0.5) & body[:-1] & body[1:]
+    return across, up
+
+
+def element_breaks(across: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """``(ny - 1, nx - 1, 4)`` bool: which of each element's edges (bottom, right, top, left) is broken."""
+    return np.stack([across[:-1], up[:, 1:], across[1:], up[:, :-1]], axis=-1)
+
+
+def element_edges(j: int, i: int) -> tuple[Edge, Edge, Edge, Edge]:
+    """The bottom, right, top and left edges of element (j, i) (lower-left node (j, i))."""
+    return ("h", j, i), ("v", j, i + 1), ("h", j + 1, i), ("v", j, i)
+
+
+def edge_elements(edge: Edge) -> tuple[tuple[int, int], tuple[int, int]]:
+    """The two elements (j, i) that share ``edge`` (either may lie outside the lattice)."""
+    kind, j, i = edge
+    return ((j - 1, i), (j, i)) if kind == "h" else ((j, i - 1), (j, i))
+
+
+def edge_midpoint(lattice: Lattice, edge: Edge) -> np.ndarray:
+    """The middle of ``edge`` (m)."""
+    kind, j, i = edge
+    x0, y0 = lattice.origin
+    node = np.array([x0 + (i + 0.5) * lattice.dx, y0 + (j + 0.5) * lattice.dx])
+    return node + (0.5 * lattice.dx, 0.0) if kind == "h" else node + (0.0, 0.5 * lattice.dx)
+
+
+class BondGraph:
+    """Which neighbouring nodes a PD crack keeps apart, from the bonds intact at one instant.
+
+    The edge between two neighbours is *cut* when their bond is broken and they share few intact
+    partners: fewer than half of the smaller of their intact families. Across a crack the two
+    nodes see opposite sides, so they share only the odd bond that crosses it at a shallow angle;
+    on one side, even a strip loosened from the face (its neighbour bonds broken, longer ones
+    intact) shares most of its partners with the face. ``weights`` ``(n_off, ny+2P, nx+2P)``: the
+    whole lattice's bond weights (zero outside the family, :meth:`jaxpd.pd.PDForce.weights`).
+    """
+
+    def __init__(self, weights: np.ndarray, offsets, halo: int, body: np.ndarray):
+        self.body = np.asarray(body, bool)
+        ny, nx = self.body.shape
+        p = halo
+        intact = {}  # offset (di, dj) -> (ny, nx): the bond from each node to node + offset is intact
+        for n, (di, dj) in enumerate(offsets):
+            ext = np.asarray(weights[n]) >= 0.5
+            intact[(di, dj)] = ext[p:p + ny, p:p + nx]
+            intact[(-di, -dj)] = ext[p - dj:p - dj + ny, p - di:p - di + nx]
+        count = sum(a.astype(int) for a in intact.values())
+        across, up = broken_edges(weights, offsets, halo, self.body)
+        self.cut = []
+        for (ei, ej), broken in (((1, 0), across), ((0, 1), up)):
+            first = (slice(0, ny - ej), slice(0, nx - ei))
+            second = (slice(ej, ny), slice(ei, nx))
+            common = sum((a[first] & intact[(di - ei, dj - ej)][second]).astype(int)
+                         for (di, dj), a in intact.items() if (di - ei, dj - ej) in intact)
+            self.cut.append(broken & (common < 0.5 * np.minimum(count[first], count[second])))
+        self.blocked = (self.cut[0] | ~(self.body[:, :-1] & self.body[:, 1:]),
+                        self.cut[1] | ~(self.body[:-1] & self.body[1:]))
+
+    def separated(self, edge: Edge) -> bool:
+        """Whether ``edge`` is cut (class docstring)."""
+        kind, j, i = edge
+        return bool(self.cut[0][j, i] if kind == "h" else self.cut[1][j, i])
+
+    def element_cuts(self) -> np.ndarray:
+        """``(ny - 1, nx - 1)`` int: how many of each element's edges are cut."""
+        return element_breaks(*self.cut).sum(axis=-1)
+
+    def groups(self, rows: slice, cols: slice) -> np.ndarray:
+        """``(len(rows), len(cols))`` int: the nodes of the box ``rows`` × ``cols`` labelled by side,
+        two nodes on one side when a path of edges inside the box that are not cut (and stay in
+        the body) joins them."""
+        across, up = self.blocked
+        r0, c0 = rows.start, cols.start
+        h, w = rows.stop - r0, cols.stop - c0
+        label = -np.ones((h, w), int)
+        count = 0
+        for start in np.ndindex(h, w):
+            if label[start] >= 0:
+                continue
+            label[start] = count
+            stack = [start]
+            while stack:
+                j, i = stack.pop()
+                steps = ((j, i + 1, i + 1 >= w or across[r0 + j, c0 + i]), (j, i - 1, i == 0 or across[r0 + j, c0 + i - 1]),
+                         (j + 1, i, j + 1 >= h or up[r0 + j, c0 + i]), (j - 1, i, j == 0 or up[r0 + j - 1, c0 + i]))
+                for jj, ii, blocked in steps:
+                    if not blocked and label[jj, ii] < 0:
+                        label[jj, ii] = count
+                        stack.append((jj, ii))
+            count += 1
+        return label
+
+    def other_side(self, node: int, near: int = 2) -> np.ndarray:
+        """Flat indices of the nodes within ``near`` nodes of ``node`` (a square) on the other side
+        of the crack: the largest group of the square (:meth:`groups`) that does not hold ``node``."""
+        ny, nx = self.body.shape
+        j, i = divmod(node, nx)
+        rows, cols = slice(max(0, j - near), min(ny, j + near + 1)), slice(max(0, i - near), min(nx, i + near + 1))
+        label = self.groups(rows, cols)
+        inside = self.body[rows, cols]
+        own = label[j - rows.start, i - cols.start]
+        candidates = label[(label != own) & inside]
+        if not len(candidates):
+            return np.zeros(0, int)
+        jj, ii = np.nonzero((label == np.bincount(candidates).argmax()) & inside)
+        return (jj + rows.start) * nx + (ii + cols.start)
