@@ -101,9 +101,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("name", metavar="CASE|FILE.toml", nargs="?",
                    help=f"a built-in case ({', '.join(sorted(CASES))}) or a problem file (none with --resume; "
                    "see the note below)")
-    r.add_argument("--model", default=None, choices=["pd", "xfem", "coupled"],
+    r.add_argument("--model", default=None, choices=["pd", "xfem", "coupled", "adaptive"],
                    help="discretisation (default: pd for the glass plates, coupled for kalthoff_winkler; a problem "
-                   "file's own)")
+                   "file's own); adaptive: PD only around the crack tips, moved as they run (docs/adaptive.md)")
     r.add_argument("--write-problem", metavar="FILE.toml", default=None,
                    help="write the case (with its options) as an editable problem file and stop")
     r.add_argument("--case", type=int, default=1, choices=sorted(HORIZONS),
@@ -135,7 +135,8 @@ def _parser() -> argparse.ArgumentParser:
                      "one per process); on a CPU, each process splits its cores into its share of them")
     k = sub.add_parser("check", help="check a problem file and print what it builds, without running it")
     k.add_argument("file", metavar="FILE.toml")
-    k.add_argument("--model", default=None, choices=["pd", "xfem", "coupled"], help="override the file's model")
+    k.add_argument("--model", default=None, choices=["pd", "xfem", "coupled", "adaptive"],
+                   help="override the file's model")
     k.add_argument("--plot", metavar="FIG.png", default=None,
                    help="also draw the body, point sets, cracks and regions")
     _overwrite(k)

@@ -241,16 +241,17 @@ def _label_spot(data: RunData, damage: np.ndarray, cx: float, heights: tuple[flo
     return best[1:]
 
 
-def _zones(ax: Axes, data: RunData, damage: np.ndarray) -> None:
+def _zones(ax: Axes, data: RunData, damage: np.ndarray, region: np.ndarray) -> None:
     """Lines between the zones Ω1, Ω2, Ω3 and their labels, if there is more than one.
 
     The labels are placed apart, clear of the pre-crack lines and of ``damage`` (the drawn dump)
     where they can be (:func:`_label_spot`): a zone inside, centred; one narrower than
-    :data:`_NARROW_ZONE` of the plate (the coupling strip Ω2) beside it, with an arrow.
+    :data:`_NARROW_ZONE` of the plate (the coupling strip Ω2) beside it, with an arrow. ``region``:
+    the drawn dump's region ids ``(ny, nx)``.
     """
-    zone = np.zeros(data.region.shape)
+    zone = np.zeros(region.shape)
     for z, ids in enumerate(ZONES.values(), 1):
-        zone[np.isin(data.region, ids)] = z
+        zone[np.isin(region, ids)] = z
     present = np.unique(zone[zone > 0])
     if len(present) < 2:
         return
@@ -277,10 +278,11 @@ def _draw_damage(ax: Axes, data: RunData, dump: int) -> None:
     la = data.lattice
     xe = (la.origin[0] + np.arange(la.nx + 1) * la.dx) * _MM
     ye = (la.origin[1] + np.arange(la.ny + 1) * la.dx) * _MM
-    field = np.ma.masked_where(data.region == REGIONS["outside"], data.damage[dump])  # holes left blank
+    region = data.region_at(dump)  # an adaptive run's moves: the zones of the dump drawn
+    field = np.ma.masked_where(region == REGIONS["outside"], data.damage[dump])  # holes left blank
     mesh = ax.pcolormesh(xe, ye, field, vmin=0, vmax=1, cmap="inferno", shading="flat")
     _colorbar(ax, mesh, "damage φ")
-    _zones(ax, data, data.damage[dump])
+    _zones(ax, data, data.damage[dump], region)
     _plate(ax, data, "c")
     ax.set_title(f"damage, t = {data.times[dump] * _US:.1f} µs")
 

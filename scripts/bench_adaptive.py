@@ -1,46 +1,68 @@
-"""Pure PD against the adaptive XFE/PD division on a branching case: walls and crack facts, as JSON.
+"""Pure PD, the static coupled model and the adaptive XFE/PD division on a branching case, as JSON.
 
-    python scripts/bench_adaptive.py [--case 2] [--dtype float32] [--window N]
+    python scripts/bench_adaptive.py [--case 3] [--dtype float32] [--steps 200] [--repeats 3]
 
-Prints one JSON object: per model the build and run walls (s), the final tips and branch point
-(mm), and for the adaptive run its switches and mean PD fraction of the lattice.
+Prints one JSON object. Per model: ``whole_s``, the wall of building and running the case (one
+run: compiles, switches and dumps included); ``steps_ms``, the median over ``--repeats`` of the
+wall per step of ``--steps`` steps of the compiled loop from the run's final state (the adaptive
+model with its final region); the final tips and branch point (mm). The adaptive entry adds its
+switches, the mean PD fraction of the lattice over the run's steps and the number of windows.
+Ratios (pure PD over the others) are of numbers measured in this one process.
 """
 
 import argparse
 import json
+import statistics
 import time
 
 import jax
 
 import jaxpd
+from jaxpd.solve import simulate
+from jaxpd.solve.adjoint import DirectAdjoint
+
+
+def _steps_ms(model, state, sim, n_steps: int, repeats: int) -> float:
+    """Median wall (ms) per step of ``n_steps`` compiled steps from ``state``."""
+    def once():
+        start = time.perf_counter()
+        jax.block_until_ready(simulate(model, state, sim.scheme, sim.dt, n_steps=n_steps,
+                                       adjoint=DirectAdjoint()).state)
+        return (time.perf_counter() - start) / n_steps * 1e3
+
+    once()  # compile
+    return statistics.median(once() for _ in range(repeats))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--case", type=int, default=2)
+    parser.add_argument("--case", type=int, default=3)
     parser.add_argument("--dtype", default="float32")
-    parser.add_argument("--window", type=int, default=None, help="nodes per side of an adaptive window")
+    parser.add_argument("--steps", type=int, default=200, help="steps per timed loop")
+    parser.add_argument("--repeats", type=int, default=3, help="timed loops per model (the median is kept)")
     args = parser.parse_args()
     if args.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
-    problem = jaxpd.Problem.from_dict(jaxpd.branching(args.case, dtype=args.dtype).config["problem"])
-    options = {} if args.window is None else {"window": args.window}
-    out = dict(case=args.case, dtype=args.dtype)
-    for kind in ("pd", "adaptive"):
+    out = dict(case=args.case, dtype=args.dtype, steps=args.steps, repeats=args.repeats)
+    for kind in ("pd", "coupled", "adaptive"):
         start = time.perf_counter()
-        spec = problem.replace(model={"kind": kind, **({"adaptive": options} if kind == "adaptive" else {})})
-        sim = jaxpd.discretise(spec)
-        built = time.perf_counter()
+        sim = jaxpd.branching(args.case, dtype=args.dtype, model=kind)
         result = jaxpd.run(sim, progress=False)
-        done = time.perf_counter()
+        whole = time.perf_counter() - start
+        model = sim.model if sim.adapt is None else sim.adapt.model
         crack = result.cracks[0]
-        facts = dict(build_s=built - start, run_s=done - built, tips_mm=(crack.tips[-1] * 1e3).round(2).tolist(),
+        facts = dict(whole_s=whole, steps_ms=_steps_ms(model, result.state, sim, args.steps, args.repeats),
+                     tips_mm=(crack.tips[-1] * 1e3).round(2).tolist(),
                      branch_mm=None if crack.branch_point is None else (crack.branch_point * 1e3).round(2).tolist())
-        if kind == "adaptive":
+        if sim.adapt is not None:
             report = sim.adapt.report()
             facts.update(switches=len(report["switches"]), mean_pd_fraction=report["mean_pd_fraction"],
-                         min_tip_clearance_m=report["min_tip_clearance_m"])
+                         windows=report["windows"], window_nodes=report["window_nodes"])
         out[kind] = facts
+    for kind in ("coupled", "adaptive"):
+        out[f"pd_over_{kind}"] = dict(whole=out["pd"]["whole_s"] / out[kind]["whole_s"],
+                                      steps=out["pd"]["steps_ms"] / out[kind]["steps_ms"])
+    out["coupled_over_adaptive_whole"] = out["coupled"]["whole_s"] / out["adaptive"]["whole_s"]
     print(json.dumps(out, default=float))
 
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import jaxpd
+from jaxpd import plot
 from jaxpd.adaptive.cuts import NODE_CLEARANCE, jump_dofs, path_layout, rasterise
 from jaxpd.adaptive.division import AdaptiveOptions
 from jaxpd.adaptive.edges import BondGraph
@@ -158,13 +159,14 @@ def test_options_are_checked():
         adaptive.replace(model={"adaptive": {"speed": 1}})
 
 
-def test_switching_run_keeps_one_program_and_never_restores_a_bond():
+def test_switching_run_keeps_one_program_and_never_restores_a_bond(tmp_path):
     """Case 1 (float32) for 30 µs: the region moves, the stepping program compiles once for the
-    whole run, broken bonds never come back, and the tip stays inside PD."""
+    whole run, broken bonds never come back, the tip stays inside PD, and the file holds the
+    region of every dump (drawn by the damage map)."""
     problem, adaptive = _problem()
     sim = jaxpd.discretise(adaptive.replace(time={"t_end": 30e-6}))
     before = simulate._cache_size()
-    result = jaxpd.run(sim, progress=False)
+    result = jaxpd.run(sim, tmp_path / "adaptive.h5", progress=False)
     assert simulate._cache_size() - before <= 2
     events = sim.adapt.events
     assert events and sum(e["to_xfe"] for e in events) > 0 and sum(e["to_pd"] for e in events) > 0
@@ -173,6 +175,12 @@ def test_switching_run_keeps_one_program_and_never_restores_a_bond():
     assert result.cracks[0].tips[-1][0][0] > 55e-3  # the crack ran past the pre-crack tip
     cut = [e["n_cut_elements"] for e in events]
     assert np.all(np.diff(cut) >= 0) and max(cut) > cut[0]  # the grown crack's wake became XFE
+    data = jaxpd.read(tmp_path / "adaptive.h5")
+    assert data.regions.shape == (len(data.times),) + sim.lattice.shape
+    np.testing.assert_array_equal(data.regions[-1], sim.adapt.model.region())
+    assert not np.array_equal(data.regions[0], data.regions[-1])
+    ax = plot.damage_map(data, dump=len(data.times) // 2).axes[0]
+    assert ax.collections and len(ax.texts) >= 2  # the dump's zones outlined and labelled
 
 
 @pytest.mark.slow
@@ -187,10 +195,11 @@ def test_switches_without_fracture_reflect_little(x64):
 
 
 @pytest.mark.slow
-def test_branching_case_2_follows_pure_pd(x64):
-    """Case 2 in float64: the adaptive run branches within 2 mm of pure PD, and its final tips lie
-    within 2 mm of pure PD's."""
-    problem = jaxpd.Problem.from_dict(jaxpd.branching(2, dtype="float64").config["problem"])
+@pytest.mark.parametrize("case", [2, 3])
+def test_branching_follows_pure_pd(x64, case):
+    """Cases 2 and 3 in float64: the adaptive run branches within 2 mm of pure PD, and its final
+    tips lie within 2 mm of pure PD's."""
+    problem = jaxpd.Problem.from_dict(jaxpd.branching(case, dtype="float64").config["problem"])
     cracks = {}
     for kind in ("pd", "adaptive"):
         result = jaxpd.run(jaxpd.discretise(problem.replace(model={"kind": kind})), progress=False)
@@ -199,3 +208,31 @@ def test_branching_case_2_follows_pure_pd(x64):
     assert abs(adaptive.branch_point[0] - pd.branch_point[0]) < 2e-3
     gaps = np.hypot(*(adaptive.tips[-1][:, None] - pd.tips[-1][None]).T)
     assert len(adaptive.tips[-1]) == len(pd.tips[-1]) == 2 and gaps.min(axis=0).max() < 2e-3
+
+
+@pytest.mark.slow
+def test_soda_lime_crack_follows_pure_pd(x64):
+    """Case 2 in float64: at every dump the farthest tip is within 1 mm (2 Δx) of pure PD's, and
+    the crack speed (paper Eq. 40) averaged over three dumps (6 µs) within 10 % of pure PD's until
+    the branches near the plate's far edge (the last 4 µs; docs/adaptive.md has those numbers).
+    One dump's speed is quantised in steps of Δx / 2 µs = 250 m/s, 14 % of the speeds here."""
+    problem = jaxpd.Problem.from_dict(jaxpd.crack_speed(2, dtype="float64").config["problem"])
+    cracks = {kind: jaxpd.run(jaxpd.discretise(problem.replace(model={"kind": kind})), progress=False).cracks[0]
+              for kind in ("pd", "adaptive")}
+    reach = {kind: np.array([tips[:, 0].max() for tips in c.tips]) for kind, c in cracks.items()}
+    assert np.abs(reach["adaptive"] - reach["pd"]).max() <= 1e-3 + 1e-12
+    speeds = {kind: np.nan_to_num(c.speeds) for kind, c in cracks.items()}
+    grown = np.flatnonzero(speeds["pd"] > 0)[0]
+    mean = {k: np.convolve(v[grown:-2], np.ones(3) / 3, "valid") for k, v in speeds.items()}
+    assert np.all(np.abs(mean["adaptive"] - mean["pd"]) <= 0.10 * mean["pd"])
+
+
+@pytest.mark.slow
+def test_kalthoff_winkler_follows_the_coupled_model(x64):
+    """Kalthoff–Winkler in float64: both cracks' angles within 3° of the static coupled model's,
+    initiation within 2.5 µs (one dump)."""
+    problem = jaxpd.Problem.from_dict(jaxpd.kalthoff_winkler(dtype="float64").config["problem"])
+    coupled = jaxpd.run(jaxpd.discretise(problem), progress=False).summary
+    adaptive = jaxpd.run(jaxpd.discretise(problem.replace(model={"kind": "adaptive"})), progress=False).summary
+    np.testing.assert_allclose(adaptive["crack_angle_deg"], coupled["crack_angle_deg"], atol=3.0)
+    np.testing.assert_allclose(adaptive["initiation_time_s"], coupled["initiation_time_s"], atol=2.5e-6 + 1e-12)

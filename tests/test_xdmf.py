@@ -29,7 +29,8 @@ def _check(xdmf, h5):
         assert [c.type for c in cells] == ["quad"] and cells[0].data.shape == ((nx - 1) * (ny - 1), 4)
         for k, (_, fields, _) in enumerate(steps):
             np.testing.assert_array_equal(fields["damage"], d["damage"][k].ravel())
-            np.testing.assert_array_equal(fields["region"], f["nodes/region"][()])
+            np.testing.assert_array_equal(fields["region"], d["region"][k].ravel() if "region" in d
+                                          else f["nodes/region"][()])
             for name in ("displacement", "velocity"):
                 if name in d:
                     ux, uy = d[name][k].reshape(2, -1)
@@ -69,6 +70,24 @@ def test_file_being_appended(tmp_path):
         assert views["damage/2"].virtual_sources()[0].file_name == "../a.h5"
     points, cells, _ = _read_back(xdmf)
     np.testing.assert_array_equal(points[cells[0].data[0], :2] / 1e-3, [[0.5, 0.5], [1.5, 0.5], [1.5, 1.5], [0.5, 1.5]])
+
+
+def test_moving_region(tmp_path):
+    """A run whose region moves (adaptive) shows each dump's own region."""
+    lattice = Lattice(nx=6, ny=4, dx=1e-3, thickness=1e-3)
+    h5 = tmp_path / "moving.h5"
+    writer = DumpWriter(h5, lattice, case="synthetic", config={}, moving_region=True)
+    for k in range(3):
+        region = np.full(lattice.shape, REGIONS["xfe"], np.int8)
+        region[:, k:k + 2] = REGIONS["pd"]
+        writer.append(k * 1e-6, k, 0, np.zeros(lattice.shape, np.float32), region)
+    with pytest.raises(ValueError, match="region"):
+        writer.append(3e-6, 3, 0, np.zeros(lattice.shape, np.float32))
+    writer.finish({})
+    steps = _check(write_xdmf(h5), h5)
+    assert [int(np.sum(fields["region"] == REGIONS["pd"])) for _, fields, _ in steps] == [8, 8, 8]
+    assert not np.array_equal(steps[0][1]["region"], steps[2][1]["region"])
+    np.testing.assert_array_equal(jaxpd.read(h5).region_at(1), jaxpd.read(h5).regions[1])
 
 
 def test_not_jaxpd(tmp_path):

@@ -156,7 +156,7 @@ def jump_dofs(layout: PathLayout, grid: np.ndarray, rows, sides) -> np.ndarray:
     With the shifted Heaviside (u = Σ N_i u_i + Σ N_i (H − H_i) a_i), a_i = [[u]]_i / 2 makes each
     side of an element reproduce that side's field, [[u]] = u⁺ − u⁻ (REFERENCE.md §9: PD→XFE needs
     the enriched dofs from the displacement jump). The other side's field at node i is the
-    least-squares plane through the nodes on the other side near it, told apart by the intact
+    least-squares plane through the nearest nodes on the other side (within 2 to 4 nodes), told apart by the intact
     bonds (``sides``: a :class:`~jaxpd.adaptive.edges.BondGraph`), so the jump itself is not smeared.
     """
     lat = layout.lattice
@@ -166,10 +166,13 @@ def jump_dofs(layout: PathLayout, grid: np.ndarray, rows, sides) -> np.ndarray:
     out = np.zeros((len(rows), 2))
     for k, r in enumerate(rows):
         node = int(layout.dof_node[r])
-        other = sides.other_side(node)
-        design = plane_design(xy, node, other, lat.dx)
-        require(design is not None, "a crack path has too few nodes on one side of it for its opening: the body is "
-                "too thin there")
+        for near in (2, 3, 4):  # the nearest nodes across that fix a plane
+            other = sides.other_side(node, near)
+            design = plane_design(xy, node, other, lat.dx)
+            if design is not None:
+                break
+        require(design is not None, f"a crack path has too few nodes on one side of it, near node {divmod(node, lat.nx)} "
+                "(row, column), for its opening: the body is too thin there")
         coef, *_ = np.linalg.lstsq(design, values[:, other].T, rcond=None)
         jump = (values[:, node] - coef[0]) * sign[r]  # u⁺ − u⁻, the other side's plane at the node
         out[k] = jump / 2

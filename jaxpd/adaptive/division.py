@@ -53,7 +53,7 @@ class AdaptiveOptions:
     - ``margin``: PD radius around each tip (default 3 δ); ``wake``: elements farther than this
       from every tip go back to XFE (default ``margin`` + 2 δ); ``tube``: PD radius around the
       cracked nodes the converted wake does not hold (default δ).
-    - ``windows``: PD windows (default 6: the tips of a branched crack, a junction, stray damage); ``window``: nodes per
+    - ``windows``: PD windows (default 8: the tips of branched cracks, junctions, stray damage); ``window``: nodes per
       side of each (default: what one tip needs, ``(2 margin + wake)/Δx`` plus the horizon).
     - ``switch_every``: steps between switches (default: the dump interval / 4).
     - ``element_capacity``: Heaviside-enriched elements the model can hold (default: twice the
@@ -67,7 +67,7 @@ class AdaptiveOptions:
     margin: float | None = None
     wake: float | None = None
     tube: float | None = None
-    windows: int = 6
+    windows: int = 8
     window: int | None = None
     switch_every: int | None = None
     element_capacity: int | None = None
@@ -192,6 +192,7 @@ class AdaptiveDivision:
         damage, weights = (np.asarray(to_host(a)) for a in self._bond_state(force, history))
         self.tracks.update(damage)
         sides = BondGraph(weights, self.family.offsets, self.family.halo, self.body)
+        sides.fix(self.wake.cut)
         near = np.zeros(self.lattice.shape, bool)  # no conversion near a tip or a branch point
         for point in self.tracks.tips:
             mark_disc(near, self.lattice, point, self.wake_radius)
@@ -321,18 +322,23 @@ class AdaptiveDivision:
         return float(min(np.min(np.hypot(*(outside - tip).T)) for tip in tips))
 
     def _carry(self, new: AdaptiveModel, layout, state, sides):
-        """``state`` on the new model: grid dofs as they are, enriched rows by (path, node) with the
-        jump of the field across the crack (``sides``) on new rows, the acceleration recomputed."""
-        old_rows = {(int(c), int(n)): r for r, (c, n) in enumerate(zip(self.layout.dof_crack, self.layout.dof_node))}
+        """``state`` on the new model: grid dofs as they are, enriched rows by (path, node) (those of
+        a path that joined another under its new id, negated if it turned round), the jump of the
+        field across the crack (``sides``) on new rows, the acceleration recomputed."""
+        old_rows = {}
+        for r, (c, n) in enumerate(zip(self.layout.dof_crack.tolist(), self.layout.dof_node.tolist())):
+            ident, turned = self.wake.renamed.get(c, (c, False))
+            old_rows[(ident, n)] = (r, -1.0 if turned else 1.0)
+        self.wake.renamed.clear()
         keys = list(zip(layout.dof_crack.tolist(), layout.dof_node.tolist()))
         fresh = [r for r, key in enumerate(keys) if key not in old_rows]
-        carried = [(r, old_rows[key]) for r, key in enumerate(keys) if key in old_rows]
+        carried = [(r, *old_rows[key]) for r, key in enumerate(keys) if key in old_rows]
 
         def enriched(grid, table):
             grid, table = to_host(grid), to_host(table)
             out = np.zeros((self.dof_capacity, 2))
-            for r, o in carried:
-                out[r] = table[o]
+            for r, o, sign in carried:
+                out[r] = sign * table[o]
             if fresh:
                 out[fresh] = jump_dofs(layout, grid, fresh, sides)
             return jnp.asarray(out, self.dtype)

@@ -79,8 +79,18 @@ class BondGraph:
             common = sum((a[first] & intact[(di - ei, dj - ej)][second]).astype(int)
                          for (di, dj), a in intact.items() if (di - ei, dj - ej) in intact)
             self.cut.append(broken & (common < 0.5 * np.minimum(count[first], count[second])))
+        self._block()
+
+    def _block(self) -> None:
         self.blocked = (self.cut[0] | ~(self.body[:, :-1] & self.body[:, 1:]),
                         self.cut[1] | ~(self.body[:-1] & self.body[1:]))
+
+    def fix(self, cuts: dict) -> None:
+        """Take ``cuts`` (edge → cut) as they are: the edges of converted elements keep the state
+        they were converted with, whatever breaks later around them."""
+        for (kind, j, i), cut in cuts.items():
+            self.cut[0 if kind == "h" else 1][j, i] = cut
+        self._block()
 
     def separated(self, edge: Edge) -> bool:
         """Whether ``edge`` is cut (class docstring)."""

@@ -36,6 +36,8 @@ class Wake:
     - ``ends``: element (j, i) → its piece's (start, end) edges; ``path``: element → path id.
     - ``points``: edge → the point (m) where the paths cross it; ``cut``: edge → whether the
       crack crosses it, fixed for the edges of converted elements.
+    - ``renamed``: path id → (the id it joined, whether its pieces turned round), since the
+      caller last cleared it: the joined path's Heaviside rows carry over (negated if turned).
     """
 
     def __init__(self, lattice: Lattice):
@@ -44,6 +46,7 @@ class Wake:
         self.path: dict[tuple[int, int], int] = {}
         self.points: dict[Edge, np.ndarray] = {}
         self.cut: dict[Edge, bool] = {}
+        self.renamed: dict[int, tuple[int, bool]] = {}
         self._next = 0
 
     def add_exact(self, points) -> None:
@@ -71,13 +74,13 @@ class Wake:
     def convert(self, candidates: np.ndarray, sides) -> bool:
         """Convert the ``candidates`` ``(ny - 1, nx - 1)`` bool (far from every tip, some edge cut)
         not converted yet that the crack crosses once: two cut edges (``sides``, a
-        :class:`~jaxpd.adaptive.edges.BondGraph`), and enough nodes across it at every corner for
-        its opening. Returns whether any was."""
+        :class:`~jaxpd.adaptive.edges.BondGraph` with :attr:`cut` fixed, :meth:`~jaxpd.adaptive.edges.BondGraph.fix`),
+        and enough nodes across it at every corner for its opening. Returns whether any was."""
         lat = self.lattice
         xy = lat.points()
         new = []
         for j, i in self._open(candidates):
-            edges = [e for e in element_edges(j, i) if self._is_cut(e, sides)]
+            edges = [e for e in element_edges(j, i) if sides.separated(e)]
             corners = ((j + dj) * lat.nx + i + di for dj in (0, 1) for di in (0, 1))
             if len(edges) == 2 and all(plane_design(xy, n, sides.other_side(n), lat.dx) is not None for n in corners):
                 new.append((j, i))
@@ -92,13 +95,11 @@ class Wake:
 
     def crossed(self, candidates: np.ndarray, sides) -> list[tuple[int, int]]:
         """The ``candidates`` not converted that the crack crosses (some edge cut)."""
-        return [(j, i) for j, i in self._open(candidates) if any(self._is_cut(e, sides) for e in element_edges(j, i))]
+        return [(j, i) for j, i in self._open(candidates) if any(map(sides.separated, element_edges(j, i)))]
 
     def _open(self, candidates: np.ndarray) -> list[tuple[int, int]]:
         return [(int(j), int(i)) for j, i in np.argwhere(candidates) if (int(j), int(i)) not in self.ends]
 
-    def _is_cut(self, edge: Edge, sides) -> bool:
-        return self.cut[edge] if edge in self.cut else sides.separated(edge)
 
     def _join(self, new) -> None:
         """Give the ``new`` elements path ids and orientations from the pieces they touch."""
@@ -124,7 +125,10 @@ class Wake:
             ident = min(old) if old else self._next
             self._next += not old
             kept = [e for e in component if self.path.get(e) == ident] or [seed]
+            joined = {self.path[e]: (e, list(self.ends[e])) for e in component if self.path.get(e, ident) != ident}
             self._orient(kept, set(component), holders)
+            for other, (element, ends) in joined.items():  # a path that joins keeps its rows, turned if it turned
+                self.renamed[other] = (ident, self.ends[element] != ends)
             for element in component:
                 self.path[element] = ident
             fresh -= seen

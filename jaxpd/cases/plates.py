@@ -22,7 +22,7 @@ from jaxpd.run.simulation import check_times
 
 #: Paper cases of the branching plate: case -> horizon δ (m); Δx = δ / 4.
 HORIZONS = {1: 4e-3, 2: 2e-3, 3: 1e-3}
-MODELS = ("pd", "coupled")
+MODELS = ("pd", "coupled", "adaptive")
 #: XFE/PD interface of the glass plates (m): XFE nodes at x < 46 mm (REFERENCE.md §0, Table 3).
 PLATE_INTERFACE_X = 46e-3
 #: XFE/PD interface of the Kalthoff–Winkler specimen (m): XFE nodes at x < 43 mm.
@@ -56,10 +56,11 @@ def _require_tips_in_pd(lattice: Lattice, interface_x: float, cracks) -> None:
 
 
 def _model(model: str, lattice: Lattice, interface_x: float, cracks) -> dict:
-    """The problem's ``model`` table: pure PD, or coupled with PD at x >= ``interface_x`` (m)."""
+    """The problem's ``model`` table: pure PD, adaptive (PD that follows the tips, default
+    options), or coupled with PD at x >= ``interface_x`` (m)."""
     require_choice("model", model, MODELS)
-    if model == "pd":
-        return {"kind": "pd"}
+    if model in ("pd", "adaptive"):
+        return {"kind": model}
     _require_tips_in_pd(lattice, interface_x, cracks)
     return {"kind": "coupled", "pd_region": {"rectangle": [interface_x, 0.0, lattice.length, lattice.height]}}
 

@@ -14,7 +14,7 @@ from jaxpd.problem import Problem, discretise
 from jaxpd.run import Simulation
 from jaxpd.run.simulation import check_times
 
-MODELS = ("pd", "coupled")
+MODELS = ("pd", "coupled", "adaptive")
 
 
 def _start(dt, t_end, dump_interval, load, model, scheme):

@@ -13,6 +13,8 @@ Layout::
     /dumps/n_broken      (n_dumps,) int64 broken bonds
     /dumps/damage        (n_dumps, ny, nx) float32 in every run, float64 ones too (φ in [0, 1]: 7
                          digits; the exact state of a bond is /dumps/bond_intact)
+    /dumps/region        (n_dumps, ny, nx) int8 region ids of each dump, in runs whose region moves
+                         (adaptive; /nodes/region is then the first dump's)
     /dumps/displacement  (n_dumps, 2, ny, nx) nodal displacement (m), in the run's dtype  } with
     /dumps/velocity      (n_dumps, 2, ny, nx) nodal velocity (m/s), in the run's dtype    } save_fields
     /dumps/bond_intact   (n_dumps, n_bonds) bool, intact flags in /bonds order (gzip)     } (models
@@ -76,7 +78,7 @@ SWEEP_FORMAT = "jaxpd-sweep"
 DAMAGE_DTYPE = np.float32
 #: The per-dump fields written with ``save_fields`` (see the module docstring).
 FIELDS = ("displacement", "velocity", "bond_intact")
-_DUMPS = ("time", "step", "n_broken", "damage") + FIELDS
+_DUMPS = ("time", "step", "n_broken", "damage", "region") + FIELDS
 #: What a run group must hold (the optional fields aside).
 _LAYOUT = ("lattice", "nodes/region", "dumps/time", "dumps/step", "dumps/n_broken", "dumps/damage")
 _LATTICE_ATTRS = ("nx", "ny", "dx", "thickness", "origin")
@@ -104,10 +106,11 @@ def _field_dataset(d: h5py.Group, name: str, shape: tuple[int, ...], dtype) -> N
 
 
 def create_run(g: h5py.Group, lattice: Lattice, *, case: str, config: dict, region=None, fields=None,
-               bonds: BondTable | None = None) -> None:
+               bonds: BondTable | None = None, moving_region: bool = False) -> None:
     """Write the layout of one run (see the module docstring) into the group ``g``.
 
-    ``region``: ``(ny, nx)`` region ids (default all PD). ``fields``: the dtype of the per-dump
+    ``region``: ``(ny, nx)`` region ids (default all PD); ``moving_region``: each dump stores its
+    own region (an adaptive run). ``fields``: the dtype of the per-dump
     displacement and velocity (None: not saved); ``bonds``: with ``fields``, the model's bonds,
     whose intact flags are saved too.
     """
@@ -126,6 +129,8 @@ def create_run(g: h5py.Group, lattice: Lattice, *, case: str, config: dict, regi
     for name, dtype in (("time", "f8"), ("step", "i8"), ("n_broken", "i8")):
         d.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype)
     _field_dataset(d, "damage", (ny, nx), DAMAGE_DTYPE)
+    if moving_region:
+        _field_dataset(d, "region", (ny, nx), np.int8)
     if fields is None:
         return
     for name in ("displacement", "velocity"):
@@ -136,12 +141,17 @@ def create_run(g: h5py.Group, lattice: Lattice, *, case: str, config: dict, regi
                          chunks=(1, max(1, min(bonds.n_bonds, 8 * CHUNK_BYTES))), **COMPRESSION)
 
 
-def append_dump(g: h5py.Group, time: float, step: int, n_broken: int, damage: np.ndarray, **fields) -> None:
+def append_dump(g: h5py.Group, time: float, step: int, n_broken: int, damage: np.ndarray, region=None,
+                **fields) -> None:
     """Append one dump to the run in group ``g`` (not flushed); ``damage``: ``(ny, nx)``;
-    ``fields``: the arrays of :data:`FIELDS` the run saves (all of them are required then)."""
+    ``region``: ``(ny, nx)`` region ids, required when the run stores one per dump; ``fields``: the
+    arrays of :data:`FIELDS` the run saves (all of them are required then)."""
     d = g["dumps"]
     require_shape("damage", damage, d["damage"].shape[1:])
     values = {"time": time, "step": step, "n_broken": n_broken, "damage": damage}
+    if "region" in d:
+        require_shape("region", region, d["region"].shape[1:])
+        values["region"] = region
     values.update({name: fields[name] for name in FIELDS if name in d})
     for name, value in values.items():
         ds = d[name]
@@ -163,15 +173,16 @@ class DumpWriter:
     """
 
     def __init__(self, path, lattice: Lattice, *, case: str, config: dict, region=None, fields=None,
-                 bonds: BondTable | None = None, overwrite=False):
+                 bonds: BondTable | None = None, overwrite=False, moving_region: bool = False):
         self.path = str(path)
         self.file = create_hdf5(path, overwrite=overwrite)
-        create_run(self.file, lattice, case=case, config=config, region=region, fields=fields, bonds=bonds)
+        create_run(self.file, lattice, case=case, config=config, region=region, fields=fields, bonds=bonds,
+                   moving_region=moving_region)
         self.file.flush()
 
-    def append(self, time: float, step: int, n_broken: int, damage: np.ndarray, **fields) -> None:
+    def append(self, time: float, step: int, n_broken: int, damage: np.ndarray, region=None, **fields) -> None:
         """Append one dump (:func:`append_dump`) and flush it."""
-        append_dump(self.file, time, step, n_broken, damage, **fields)
+        append_dump(self.file, time, step, n_broken, damage, region, **fields)
         self.file.flush()
 
     @classmethod
@@ -240,7 +251,8 @@ class RunData:
     ``times`` (s), ``steps``, ``n_broken``: ``(n_dumps,)``; ``damage``: ``(n_dumps, ny, nx)``
     float32; ``displacement`` (m), ``velocity`` (m/s): ``(n_dumps, 2, ny, nx)``, ``bonds`` (a
     :class:`~jaxpd.pd.table.BondTable`) and ``bond_intact`` ``(n_dumps, n_bonds)`` bool: None
-    unless the run saved its fields (``save_fields``).
+    unless the run saved its fields (``save_fields``). ``region``: ``(ny, nx)`` region ids;
+    ``regions``: ``(n_dumps, ny, nx)`` those of each dump in a run whose region moves, else None.
     """
 
     path: str
@@ -258,6 +270,11 @@ class RunData:
     velocity: np.ndarray | None
     bonds: BondTable | None
     bond_intact: np.ndarray | None
+    regions: np.ndarray | None = None
+
+    def region_at(self, dump: int) -> np.ndarray:
+        """``(ny, nx)`` region ids of dump ``dump``: its own in a run whose region moves, else the run's."""
+        return self.region if self.regions is None else self.regions[dump]
 
     @property
     def cracks(self) -> tuple[Segment, ...]:
@@ -426,6 +443,7 @@ def read_run(g: h5py.Group, path) -> RunData:
         velocity=d["velocity"][:n] if "velocity" in d else None,
         bonds=_read_bonds(g, lattice) if "bonds" in g else None,
         bond_intact=d["bond_intact"][:n] if "bond_intact" in d else None,
+        regions=d["region"][:n] if "region" in d else None,
     )
 
 

@@ -8,7 +8,8 @@ no copied data) and the quad connectivity; the XDMF file names only that file::
 
     FILE.xdmf.h5:/points            (n_nodes, 3) view of /nodes/x, /nodes/y; z = 0 (fill value)
     FILE.xdmf.h5:/quads             ((ny-1)(nx-1), 4) int64 node ids of the quads between nodes (stored)
-    FILE.xdmf.h5:/region            (n_nodes,) view of /nodes/region
+    FILE.xdmf.h5:/region            (n_nodes,) view of /nodes/region, or /region/K of /dumps/region[K]
+                                    in a run whose region moves (adaptive)
     FILE.xdmf.h5:/damage/K          (n_nodes,) view of /dumps/damage[K] (NaN where the results are unreadable)
     FILE.xdmf.h5:/displacement/K    (n_nodes, 3) view of /dumps/displacement[K]; z = 0 (if dumped)
     FILE.xdmf.h5:/velocity/K        (n_nodes, 3) view of /dumps/velocity[K]; z = 0 (if dumped)
@@ -53,7 +54,7 @@ def _layout(f: h5py.File, path) -> dict:
     """What the views need of the results file ``f``: sizes, dataset shapes and dtypes, dump times."""
     require_run_file(f, path)
     d = f["dumps"]
-    names = [n for n in ("time", "damage") + VECTORS if n in d]
+    names = [n for n in ("time", "damage", "region") + VECTORS if n in d]
     n_dumps = min(d[n].shape[0] for n in names)
     return dict(case=str(f.attrs.get("case", "jaxpd")), nx=int(f["lattice"].attrs["nx"]),
                 ny=int(f["lattice"].attrs["ny"]), times=d["time"][:n_dumps],
@@ -76,10 +77,16 @@ def _write_views(path: Path, source: str, layout: dict) -> None:
             points[:, c] = _source(source, layout, name)
         g.create_virtual_dataset("points", points, fillvalue=0)
         g.create_dataset("quads", data=_quads(layout["nx"], layout["ny"]), compression="gzip")
-        region = h5py.VirtualLayout(shape=(n,), dtype=layout["datasets"]["nodes/region"][1])
-        region[:] = _source(source, layout, "nodes/region")
-        g.create_virtual_dataset("region", region, fillvalue=-1)
+        moving = "dumps/region" in layout["datasets"]
+        if not moving:
+            region = h5py.VirtualLayout(shape=(n,), dtype=layout["datasets"]["nodes/region"][1])
+            region[:] = _source(source, layout, "nodes/region")
+            g.create_virtual_dataset("region", region, fillvalue=-1)
         for k in range(len(layout["times"])):
+            if moving:
+                region = h5py.VirtualLayout(shape=(n,), dtype=layout["datasets"]["dumps/region"][1])
+                region[:] = _source(source, layout, "dumps/region")[k]
+                g.create_virtual_dataset(f"region/{k}", region, fillvalue=-1)
             damage = h5py.VirtualLayout(shape=(n,), dtype=layout["datasets"]["dumps/damage"][1])
             damage[:] = _source(source, layout, "dumps/damage")[k]
             g.create_virtual_dataset(f"damage/{k}", damage, fillvalue=np.nan)
@@ -115,7 +122,9 @@ def _xdmf(layout: dict, ref: str) -> ET.ElementTree:
         fields = [("damage", "Scalar", f"/damage/{k}", (n,), shapes["dumps/damage"][1])]
         fields += [(name, "Vector", f"/{name}/{k}", (n, 3), shapes[f"dumps/{name}"][1]) for name in VECTORS
                    if f"dumps/{name}" in shapes]
-        fields.append(("region", "Scalar", "/region", (n,), shapes["nodes/region"][1]))
+        moving = "dumps/region" in shapes
+        fields.append(("region", "Scalar", f"/region/{k}" if moving else "/region", (n,),
+                       shapes["dumps/region" if moving else "nodes/region"][1]))
         for name, kind, dataset, shape, dtype in fields:
             _item(ET.SubElement(grid, "Attribute", Name=name, AttributeType=kind, Center="Node"), f"{ref}:{dataset}",
                   shape, dtype)

@@ -168,7 +168,8 @@ def run(sim: Simulation, out=None, *, save_fields: bool = False, keep_fields: bo
     bonds = _bonds(sim) if (save_fields or keep_fields) else None
     region = sim.model.region()  # on every process: it reads bond arrays split over them
     writer = (DumpWriter(out, sim.lattice, case=sim.name, config=sim.config, region=region,
-                         fields=sim.model.dtype if save_fields else None, bonds=bonds, overwrite=overwrite)
+                         fields=sim.model.dtype if save_fields else None, bonds=bonds, overwrite=overwrite,
+                         moving_region=sim.adapt is not None)
               if out is not None and jax.process_index() == 0 else _OtherProcess() if out is not None else None)
     dumps = dict(times=[], damage=[], n_broken=[], **({name: [] for name in FIELDS} if keep_fields else {}))
     return _loop(sim, sim.state, writer, dumps, bonds, checkpoint_every=checkpoint_every, wall=0.0,
@@ -262,7 +263,7 @@ def _loop(sim: Simulation, state: State, writer, dumps: dict, bonds: BondTable |
             dumps[name].append(fields.get(name))
         if writer is None:
             return
-        writer.append(t, int(s.step), dumps["n_broken"][-1], damage, **fields)
+        writer.append(t, int(s.step), dumps["n_broken"][-1], damage, model.region() if sim.adapt else None, **fields)
         k = len(dumps["times"]) - 1
         if checkpoint_every and (k % checkpoint_every == 0 or int(s.step) == sim.n_steps):
             writer.checkpoint([to_host(leaf) for leaf in jax.tree.leaves(whole_state(sim, s))], paths, n_dumps=k + 1,
