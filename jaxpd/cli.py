@@ -240,11 +240,16 @@ def _start_devices(args, devices_per_process: int | None = None) -> int:
 
 
 def _print_summary(summary: dict, as_json: bool) -> None:
-    """The summary as JSON, or as aligned rows (its crack details and warnings left out)."""
+    """The summary as JSON, or as aligned rows (its crack details, warnings and an adaptive run's
+    switch log left out: the log is in the file and in the JSON)."""
     if as_json:
         print(json.dumps({k: v for k, v in summary.items() if k != "cracks"} | {"cracks": summary.get("cracks", [])}))
         return
     rows = {key: value for key, value in summary.items() if key not in ("cracks", "warnings")}
+    if "adaptive" in rows:
+        adaptive = rows["adaptive"]
+        rows["adaptive"] = (f"{len(adaptive['switches'])} switches, mean PD fraction {adaptive['mean_pd_fraction']:.3f}, "
+                            f"{adaptive['windows']} windows of {adaptive['window_nodes']} nodes")
     width = max(map(len, rows), default=0)
     for key, value in rows.items():
         print(f"{key:>{width}}: {value}")

@@ -27,8 +27,9 @@ def _problem(dtype="float32", **adaptive):
 
 
 def test_paper_region_gives_the_coupled_model(x64):
-    """With the paper's region (PD at x >= 46 mm) in one window, the adaptive model's force, masses,
-    region ids and the damage of PD nodes are exactly the static coupled model's."""
+    """With the paper's region (PD at x >= 46 mm) in one window, the adaptive model's masses,
+    region ids and the damage of PD nodes are exactly the static coupled model's, and its force
+    equal to round-off (the window loop skips empty windows, so XLA sums in another order)."""
     problem, adaptive = _problem("float64", window=1000, windows=1, lattice_stiffness=False)
     coupled = jaxpd.discretise(problem)
     sim = jaxpd.discretise(adaptive)
@@ -38,7 +39,8 @@ def test_paper_region_gives_the_coupled_model(x64):
     u = np.random.default_rng(1).standard_normal((2,) + sim.lattice.shape) * 1e-6
     f_coupled, _ = coupled.model.internal_force(coupled.model.grid_dofs(jnp.asarray(u)), coupled.state.bonds)
     f_adaptive, _ = model.internal_force(model.grid_dofs(jnp.asarray(u)), sim.state.bonds)
-    np.testing.assert_array_equal(np.concatenate([f_coupled[0], f_coupled[1]], axis=-1), f_adaptive[0])
+    f_coupled = np.concatenate([f_coupled[0], f_coupled[1]], axis=-1)
+    np.testing.assert_allclose(f_adaptive[0], f_coupled, rtol=0, atol=1e-13 * np.abs(f_coupled).max())
     np.testing.assert_array_equal(np.concatenate([coupled.model.mass[0], coupled.model.mass[1]], axis=-1),
                                   model.mass[0])
     pd = x >= 46e-3  # XFE nodes keep their damage in the adaptive model (0 in the coupled one)
@@ -145,6 +147,13 @@ def test_windows_hold_their_nodes_and_refuse_too_many():
     assert np.array_equal(placed[0][1] | placed[1][1], pd)
     with pytest.raises(ValueError, match="raise windows"):
         pack_windows(pd, (20, 20), 1, 3)
+
+
+def test_built_in_cases_run_adaptive():
+    """--model adaptive on a built-in case: the plate keeps its problem, the model is adaptive."""
+    sim = jaxpd.branching(1, model="adaptive")
+    assert sim.adapt is not None and sim.config["problem"]["model"]["kind"] == "adaptive"
+    assert 0 < sim.adapt.pd.sum() < 0.2 * sim.lattice.n_nodes  # a disc around the tip, XFE elsewhere
 
 
 def test_options_are_checked():

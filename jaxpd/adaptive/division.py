@@ -13,6 +13,9 @@ chunk runs the same compiled program. The state is carried over:
   the path (:func:`~jaxpd.adaptive.cuts.jump_dofs`), so the opening is kept; rows that already
   existed keep their values; bonds are never restored;
 * the acceleration is recomputed with the new operator.
+
+The XFE elements take the bulk stiffness of the PD lattice's bonds (:func:`lattice_stiffness`),
+so PD and XFE carry a wave alike and a node that switches sides meets the same medium.
 """
 
 from __future__ import annotations

@@ -97,17 +97,23 @@ class AdaptiveModel(AbstractLumpedModel):
         broken = self.rule.initial(jnp.zeros((), bool), self.dtype)
         total = jnp.zeros_like(u)
         for k in range(self.n_windows):
-            r0, c0 = self.origins[k, 0], self.origins[k, 1]
-            zero = jnp.zeros((), r0.dtype)
-            u_w = jax.lax.dynamic_slice(u, (zero, r0, c0), (2, hw, ww))
-            h_w = jax.lax.dynamic_slice(history, (zero, r0, c0), (history.shape[0], hw + 2 * p, ww + 2 * p))
-            family = self.window_family[k]
-            force = self._window_force(k)
-            f_w, h_new = force.padded_forces(force.bonds.pad(u_w), jnp.where(family, h_w, broken), update)
-            if update:
-                history = jax.lax.dynamic_update_slice(history, jnp.where(family, h_new, h_w), (zero, r0, c0))
-            placed = jax.lax.dynamic_slice(total, (zero, r0, c0), (2, hw, ww)) + f_w
-            total = jax.lax.dynamic_update_slice(total, placed, (zero, r0, c0))
+
+            def window(carry, k=k):
+                total, history = carry
+                r0, c0 = self.origins[k, 0], self.origins[k, 1]
+                zero = jnp.zeros((), r0.dtype)
+                u_w = jax.lax.dynamic_slice(u, (zero, r0, c0), (2, hw, ww))
+                h_w = jax.lax.dynamic_slice(history, (zero, r0, c0), (history.shape[0], hw + 2 * p, ww + 2 * p))
+                family = self.window_family[k]
+                force = self._window_force(k)
+                f_w, h_new = force.padded_forces(force.bonds.pad(u_w), jnp.where(family, h_w, broken), update)
+                if update:
+                    history = jax.lax.dynamic_update_slice(history, jnp.where(family, h_new, h_w), (zero, r0, c0))
+                placed = jax.lax.dynamic_slice(total, (zero, r0, c0), (2, hw, ww)) + f_w
+                return jax.lax.dynamic_update_slice(total, placed, (zero, r0, c0)), history
+
+            # a window holding no PD node (the region needs fewer than K) is skipped, not evaluated
+            total, history = jax.lax.cond(self.window_rows[k].any(), window, lambda carry: carry, (total, history))
         return total, history
 
     def _xfe(self, dofs):
