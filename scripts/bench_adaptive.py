@@ -7,7 +7,8 @@ run: compiles, switches and dumps included); ``steps_ms``, the median over ``--r
 wall per step of ``--steps`` steps of the compiled loop from the run's final state (the adaptive
 model with its final region); the final tips and branch point (mm). The adaptive entry adds its
 switches, the mean PD fraction of the lattice over the run's steps and the number of windows.
-Ratios (pure PD over the others) are of numbers measured in this one process.
+Ratios (pure PD over the others, and coupled over adaptive for the whole run; above 1: the
+other is faster) are of numbers measured in this one process.
 """
 
 import argparse

@@ -154,7 +154,7 @@ def jump_dofs(layout: PathLayout, grid: np.ndarray, rows, sides) -> np.ndarray:
     across the paths, for the Heaviside ``rows`` given.
 
     With the shifted Heaviside (u = Σ N_i u_i + Σ N_i (H − H_i) a_i), a_i = [[u]]_i / 2 makes each
-    side of an element reproduce that side's field, [[u]] = u⁺ − u⁻ (REFERENCE.md §9: PD→XFE needs
+    side of an element reproduce that side's field, [[u]] = u⁺ − u⁻ (Giannakeas et al. 2020, part II: PD→XFE needs
     the enriched dofs from the displacement jump). The other side's field at node i is the
     least-squares plane through the nearest nodes on the other side (within 2 to 4 nodes), told apart by the intact
     bonds (``sides``: a :class:`~jaxpd.adaptive.edges.BondGraph`), so the jump itself is not smeared.

@@ -6,7 +6,7 @@ recomputes the PD region, and rebuilds the model's arrays at their fixed capacit
 chunk runs the same compiled program. The state is carried over:
 
 * expansion (XFE → PD): ahead of a tip the field is continuous, so the nodes keep their
-  displacement and velocity (REFERENCE.md §9);
+  displacement and velocity (docs/adaptive.md);
 * contraction (PD → XFE): elements far behind every tip that the crack crosses once become
   Heaviside-cut XFE elements (:class:`~jaxpd.adaptive.wake.Wake`); the nodes keep their
   displacement and velocity, and the Heaviside rows of newly cut elements get the jump across
@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxpd.adaptive.cuts import jump_dofs, path_layout
+from jaxpd.adaptive.cuts import jump_dofs, path_layout, plane_design
 from jaxpd.adaptive.model import AdaptiveModel
 from jaxpd.adaptive.region import mark_disc, pack_windows, pd_region
 from jaxpd.adaptive.tracks import CrackTracks
@@ -44,6 +44,7 @@ from jaxpd.pd.breaking import BreakingRule, HardBreaking
 from jaxpd.pd.force import PDForce
 from jaxpd.solve.state import acceleration
 from jaxpd.xfem.element import q4_stiffness
+from jaxpd.xfem.cut import signed_distance
 from jaxpd.xfem.enrichment import build_enrichment
 from jaxpd.xfem.mass import lumped_mass
 from jaxpd.xfem.stability import critical_time_step
@@ -177,6 +178,7 @@ class AdaptiveDivision:
                         rows=jnp.ones(lattice.shape, self.dtype), rule=rule)
         self.pd, _, _ = self._divide(whole, history)
         self.model, self.layout = self._assemble(self.pd, critical_dt=np.asarray(0.0))
+        self.wake.renamed.clear()  # the first layout has every path under its final id
         self.model = dataclasses.replace(self.model, critical_dt=np.asarray(self._stable_dt(self.model, history)))
         self.events: list[dict] = []
         self._first_pd, self._last_step = int(self.pd.sum()), 0
@@ -188,14 +190,20 @@ class AdaptiveDivision:
         self.model = model
 
     # -- dividing -------------------------------------------------------------------------------
+    def _bonds(self, force: PDForce, history):
+        """``(damage (ny, nx), sides)`` of the bond ``history``: the damage map and the
+        :class:`~jaxpd.adaptive.edges.BondGraph`, with the converted elements' edges as converted."""
+        damage, weights = (np.asarray(to_host(a)) for a in self._bond_state(force, history))
+        sides = BondGraph(weights, self.family.offsets, self.family.halo, self.body)
+        sides.fix(self.wake.cut)
+        return damage, sides
+
     def _divide(self, force: PDForce, history):
         """``(pd (ny, nx), converted, sides)`` from the bond ``history``: the tips followed, the
         wake converted, the PD region; ``converted``: whether the wake grew; ``sides``: the
         :class:`~jaxpd.adaptive.edges.BondGraph` of the bonds now."""
-        damage, weights = (np.asarray(to_host(a)) for a in self._bond_state(force, history))
+        damage, sides = self._bonds(force, history)
         self.tracks.update(damage)
-        sides = BondGraph(weights, self.family.offsets, self.family.halo, self.body)
-        sides.fix(self.wake.cut)
         near = np.zeros(self.lattice.shape, bool)  # no conversion near a tip or a branch point
         for point in self.tracks.tips:
             mark_disc(near, self.lattice, point, self.wake_radius)
@@ -207,7 +215,7 @@ class AdaptiveDivision:
         hold = np.zeros(self.lattice.shape, bool)
         inside = element_corners(self.body).all(axis=0)
         for j, i in self.wake.crossed(candidates, sides) + self.wake.beyond_ends():
-            if (j, i) not in self.wake.ends and inside[j, i]:  # a tip, a branch, a fragment, an open end
+            if inside[j, i]:  # a tip, a branch, a fragment, an open end: not converted
                 hold[j:j + 2, i:i + 2] = True
         pd = pd_region(self.lattice, self.body, self.tracks, damage, self.wake.nodes(), hold, margin=self.margin,
                        tube=self.tube, junction_radius=self.junction_radius)
@@ -292,11 +300,16 @@ class AdaptiveDivision:
     def move(self, model: AdaptiveModel, state, pd: np.ndarray, sides=None, **facts):
         """``(model, state)`` with the PD nodes ``pd`` ``(ny, nx)`` bool and the wake as it is: the
         model rebuilt and the state carried over (module docstring), the switch logged with
-        ``facts``. ``sides`` (:class:`~jaxpd.adaptive.edges.BondGraph`) is needed when new
-        Heaviside rows appear."""
+        ``facts``. ``sides``: the :class:`~jaxpd.adaptive.edges.BondGraph` of ``state`` (built
+        when new Heaviside rows need it)."""
         old = self.pd
         new, layout = self._assemble(pd, model.critical_dt)
-        state = self._carry(new, layout, state, sides)
+        if sides is None:
+            sides = self._bonds(model.pd_window()[0], state.bonds)[1]
+        before = to_host(state.u[0])
+        state, fresh = self._carry(new, layout, state, sides)
+        if fresh:
+            facts["opening_gap"] = self._opening_gap(layout, before, to_host(state.u[1]), sides, fresh)
         self.events.append(dict(step=int(state.step), time_s=float(state.t), to_pd=int((pd & ~old).sum()),
                                 to_xfe=int((old & ~pd).sum()), n_pd_nodes=int(pd.sum()),
                                 n_cut_elements=len(layout.elements), **facts))
@@ -305,8 +318,9 @@ class AdaptiveDivision:
 
     def report(self) -> dict:
         """JSON-ready facts of the run so far: every switch (step, time, nodes that turned PD and
-        XFE, PD nodes, cut elements, tip clearance to the old region's edge in m), the mean PD
-        fraction of the lattice over the steps, and the window layout."""
+        XFE, PD nodes, cut elements, tip clearance to the old region's edge in m, the opening gap
+        of the pieces it converted, :meth:`_opening_gap`), the mean PD fraction of the lattice
+        over the steps, the window layout, the smallest clearance and the largest opening gap."""
         steps = [0] + [e["step"] for e in self.events] + [max(self._last_step, *(e["step"] for e in self.events), 0)]
         counts = [self._first_pd] + [e["n_pd_nodes"] for e in self.events]
         held = np.diff(steps)
@@ -314,7 +328,9 @@ class AdaptiveDivision:
         return dict(switches=self.events, mean_pd_fraction=mean / self.lattice.n_nodes, windows=self.n_windows,
                     window_nodes=list(self.window_shape), switch_every=self.switch_every,
                     min_tip_clearance_m=min((e["tip_clearance_m"] for e in self.events if "tip_clearance_m" in e),
-                                            default=None))
+                                            default=None),
+                    max_opening_gap=max((e["opening_gap"] for e in self.events if e.get("opening_gap") is not None),
+                                        default=None))
 
     def _clearance(self, pd: np.ndarray) -> float:
         """Smallest distance (m) from an open tip to a body node outside the PD region ``pd``."""
@@ -324,14 +340,54 @@ class AdaptiveDivision:
             return float("inf")
         return float(min(np.min(np.hypot(*(outside - tip).T)) for tip in tips))
 
+    def _opening_gap(self, layout, grid: np.ndarray, enriched: np.ndarray, sides, fresh) -> float | None:
+        """How well the pieces that just became XFE keep the crack's opening: the largest
+        |[[u]]_XFE − [[u]]_PD| at such a piece's midpoint, over the largest |[[u]]_PD| there
+        (dimensionless; None if there is none). They are the pieces with a ``fresh`` Heaviside row.
+        [[u]]_XFE = Σ N_i 2 a_i from the carried enriched dofs ``enriched`` ``(capacity, 2)``;
+        [[u]]_PD: the gap between the least-squares planes through each side's nodes near the
+        piece in the field ``grid`` ``(2, ny, nx)`` just before the switch."""
+        lat = self.lattice
+        xy = lat.points()
+        values = grid.reshape(2, -1)
+        fresh = set(fresh)
+        gaps, scale = [], 0.0
+        for (j, i), piece in zip(layout.elements.tolist(), layout.element_crack.tolist()):
+            corners = (j * lat.nx + i, j * lat.nx + i + 1, (j + 1) * lat.nx + i + 1, (j + 1) * lat.nx + i)
+            if not any(layout.heaviside_row[(piece, n)] in fresh for n in corners):
+                continue
+            segment = layout.cracks[piece]
+            mid = (np.asarray(segment.start) + np.asarray(segment.end)) / 2
+            xi, eta = (mid - xy[j * lat.nx + i]) / lat.dx
+            weights = ((1 - xi) * (1 - eta), xi * (1 - eta), xi * eta, (1 - xi) * eta)
+            xfe = sum(w * 2 * enriched[layout.heaviside_row[(piece, n)]] for w, n in zip(weights, corners))
+            node = corners[0]
+            own, other = sides.sides(node)
+            planes = []
+            for nodes in (own, other):
+                design = plane_design(xy, node, nodes, lat.dx)
+                if design is None:
+                    break
+                coef, *_ = np.linalg.lstsq(design, values[:, nodes].T, rcond=None)
+                planes.append(coef[0] + (mid - xy[node]) / lat.dx @ coef[1:])
+            if len(planes) < 2:
+                continue
+            side = np.sign(signed_distance(segment, xy[node])[0])
+            pd = (planes[0] - planes[1]) * side  # u⁺ − u⁻ at the midpoint
+            gaps.append(np.hypot(*(xfe - pd)))
+            scale = max(scale, float(np.hypot(*pd)))
+        return float(max(gaps) / scale) if gaps and scale > 0 else None
+
     def _carry(self, new: AdaptiveModel, layout, state, sides):
-        """``state`` on the new model: grid dofs as they are, enriched rows by (path, node) (those of
-        a path that joined another under its new id, negated if it turned round), the jump of the
-        field across the crack (``sides``) on new rows, the acceleration recomputed."""
+        """``(state, fresh)``: ``state`` on the new model, grid dofs as they are, enriched rows by
+        (path, node) (those of a path that joined another under its new id, negated if it turned
+        round; the surviving path's own row first), the jump of the field across the crack
+        (``sides``) on the ``fresh`` rows (new ones), the acceleration recomputed."""
         old_rows = {}
-        for r, (c, n) in enumerate(zip(self.layout.dof_crack.tolist(), self.layout.dof_node.tolist())):
+        rows = list(enumerate(zip(self.layout.dof_crack.tolist(), self.layout.dof_node.tolist())))
+        for r, (c, n) in sorted(rows, key=lambda row: row[1][0] in self.wake.renamed):
             ident, turned = self.wake.renamed.get(c, (c, False))
-            old_rows[(ident, n)] = (r, -1.0 if turned else 1.0)
+            old_rows.setdefault((ident, n), (r, -1.0 if turned else 1.0))
         self.wake.renamed.clear()
         keys = list(zip(layout.dof_crack.tolist(), layout.dof_node.tolist()))
         fresh = [r for r, key in enumerate(keys) if key not in old_rows]
@@ -349,4 +405,4 @@ class AdaptiveDivision:
         u = (state.u[0], enriched(state.u[0], state.u[1]))
         v = (state.v[0], enriched(state.v[0], state.v[1]))
         a, history = self._restart(new, u, state.bonds, state.t)
-        return dataclasses.replace(state, u=u, v=v, a=a, bonds=history)
+        return dataclasses.replace(state, u=u, v=v, a=a, bonds=history), fresh

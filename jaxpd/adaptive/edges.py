@@ -43,7 +43,7 @@ def edge_elements(edge: Edge) -> tuple[tuple[int, int], tuple[int, int]]:
 
 
 def edge_midpoint(lattice: Lattice, edge: Edge) -> np.ndarray:
-    """The middle of ``edge`` (m)."""
+    """The middle of ``edge``, ``(2,)`` (m)."""
     kind, j, i = edge
     x0, y0 = lattice.origin
     node = np.array([x0 + (i + 0.5) * lattice.dx, y0 + (j + 0.5) * lattice.dx])
@@ -126,17 +126,25 @@ class BondGraph:
             count += 1
         return label
 
-    def other_side(self, node: int, near: int = 2) -> np.ndarray:
-        """Flat indices of the nodes within ``near`` nodes of ``node`` (a square) on the other side
-        of the crack: the largest group of the square (:meth:`groups`) that does not hold ``node``."""
+    def sides(self, node: int, near: int = 2) -> tuple[np.ndarray, np.ndarray]:
+        """``(own, other)`` flat indices of the body nodes within ``near`` nodes of ``node`` (a
+        square): those on its side, and those on the other side of the crack (the largest other
+        group of the square, :meth:`groups`; empty if there is none)."""
         ny, nx = self.body.shape
         j, i = divmod(node, nx)
         rows, cols = slice(max(0, j - near), min(ny, j + near + 1)), slice(max(0, i - near), min(nx, i + near + 1))
         label = self.groups(rows, cols)
         inside = self.body[rows, cols]
         own = label[j - rows.start, i - cols.start]
+
+        def flat(mask):
+            jj, ii = np.nonzero(mask)
+            return (jj + rows.start) * nx + (ii + cols.start)
+
         candidates = label[(label != own) & inside]
-        if not len(candidates):
-            return np.zeros(0, int)
-        jj, ii = np.nonzero((label == np.bincount(candidates).argmax()) & inside)
-        return (jj + rows.start) * nx + (ii + cols.start)
+        other = flat((label == np.bincount(candidates).argmax()) & inside) if len(candidates) else np.zeros(0, int)
+        return flat((label == own) & inside), other
+
+    def other_side(self, node: int, near: int = 2) -> np.ndarray:
+        """The ``other`` nodes of :meth:`sides`."""
+        return self.sides(node, near)[1]

@@ -1,6 +1,6 @@
 """The adaptive XFE/PD model: XFE elements over the whole lattice, PD bonds evaluated in a few
 fixed-size windows that the host moves between chunks (the paper's §7 future work, "adaptive
-divisions of XFE and PD regions"; REFERENCE.md §9).
+divisions of XFE and PD regions"; docs/adaptive.md).
 
 Every array has a fixed capacity, so one compiled step serves a whole run whatever the region:
 

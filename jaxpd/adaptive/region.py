@@ -46,7 +46,8 @@ def pd_region(lattice: Lattice, body: np.ndarray, tracks, damage: np.ndarray, co
     """``(ny, nx)`` bool: the PD nodes (module docstring). ``tracks``: the
     :class:`~jaxpd.adaptive.tracks.CrackTracks`; ``damage`` ``(ny, nx)``; ``converted``
     ``(ny, nx)`` bool: the nodes of the converted elements; ``hold`` ``(ny, nx)`` bool: nodes
-    that must stay PD (unconverted crossings and the elements across the paths' open ends)."""
+    that must stay PD (unconverted crossings and the elements across the paths' open ends);
+    ``margin``, ``tube``, ``junction_radius`` in m."""
     pd = np.zeros(lattice.shape, bool)
     for tip in tracks.tips:
         mark_disc(pd, lattice, tip, margin)

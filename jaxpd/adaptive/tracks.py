@@ -72,6 +72,8 @@ class CrackTracks:
             self._follow(c, tips, state.branch_point)
 
     def _follow(self, crack: int, tips: np.ndarray, branch_point) -> None:
+        """Move the open tracks of ``crack`` to its ``tips`` ``(n, 2)`` (m); more tips than tracks
+        with a ``branch_point`` ``(2,)`` end the parent there and start the new branches' tracks."""
         spacing = 2 * self.lattice.dx
         open_tracks = [t for t in self.tracks if t.open and t.crack == crack]
         if len(tips) > len(open_tracks) and branch_point is not None:
@@ -91,9 +93,9 @@ class CrackTracks:
 
 
 def _centred(damage: np.ndarray, lattice: Lattice, seed: Segment, tip: np.ndarray, reach: float) -> np.ndarray:
-    """The middle of the cracked nodes (φ ≥ the tip threshold) ahead of the ``seed`` pre-crack,
-    within ``reach`` (m, less than the gap between two branches' tips) of ``tip``, that are as far
-    from the seed's end as it is (m)."""
+    """``(2,)`` (m): the middle of the cracked nodes (φ ≥ the tip threshold in ``damage`` ``(ny, nx)``)
+    ahead of the ``seed`` pre-crack, within ``reach`` (m, less than the gap between two branches'
+    tips) of ``tip`` ``(2,)`` (m), that are as far from the seed's end as it is."""
     xy = lattice.points()
     end = np.asarray(seed.end, float)
     distance = np.hypot(*(tip - end))

@@ -2,7 +2,7 @@
 
 :func:`switch_consistency` sends a plane P pulse along a plate, moves a PD disc in its way every
 few steps (:meth:`~jaxpd.adaptive.AdaptiveDivision.move`, the transfer of a real switch), and
-measures what the adaptive issue asks of a switch (REFERENCE.md §9):
+measures how consistent a switch is (docs/adaptive.md):
 
 * the jump of the total energy E = ½ uᵀK u + ½ vᵀM v at each switch, relative to E just before;
 * the reflected amplitude: behind the pulse, the largest gap |u_x − u_x,ref| between the switching
@@ -75,8 +75,7 @@ def switch_consistency(*, dx: float = 0.5e-3, horizon: float = 2e-3, length: flo
         jumps.append(abs(float(_energy(model, state)) - before) / before)
         state = simulate(model, state, sim.scheme, sim.dt, n_steps=chunk, adjoint=DirectAdjoint()).state
     model, state = division.move(model, state, none)
-    xfe = model
-    reference = simulate(xfe, reference, sim.scheme, sim.dt, n_steps=chunk * switches, adjoint=DirectAdjoint()).state
+    reference = simulate(model, reference, sim.scheme, sim.dt, n_steps=chunk * switches, adjoint=DirectAdjoint()).state
     behind = x < x0 + speed * float(state.t) - 3 * width
     gap = np.abs(np.asarray(state.u[0][0]) - np.asarray(reference.u[0][0]))[behind]
     return dict(energy_jumps=jumps, max_energy_jump=max(jumps), reflection=float(gap.max() / amplitude),

@@ -5,7 +5,7 @@ is *cut* when the crack runs between its two nodes (:class:`~jaxpd.adaptive.edge
 An element with exactly two cut edges is crossed once by the crack: its Heaviside piece runs
 between those two edges, so every node of it is on the side PD put it on. An element with one
 cut edge holds a tip, one with three or four a branch or a loose fragment: neither is converted,
-and their nodes stay PD (REFERENCE.md §9: PD → XFE needs the crack path from the damage field).
+and their nodes stay PD (PD → XFE needs the crack path from the damage field: Giannakeas et al. 2020, part II).
 
 A piece meets its neighbour at the point the neighbour (or the given pre-crack) already put on
 their shared edge, else at the edge's midpoint, so a path is conforming. Pieces are converted
@@ -23,7 +23,7 @@ from jaxpd.adaptive.edges import Edge, edge_elements, edge_midpoint, element_edg
 from jaxpd.geometry import Lattice, Segment
 
 def _edge_of(lattice: Lattice, j: int, i: int, point: np.ndarray, tol: float = 1e-9) -> Edge | None:
-    """The edge of element (j, i) that ``point`` (m) lies on, or None."""
+    """The edge of element (j, i) that ``point`` ``(2,)`` (m) lies on (within ``tol`` Δx), or None."""
     rel = (np.asarray(point, float) - lattice.origin) / lattice.dx - 0.5
     for edge, (axis, line) in zip(element_edges(j, i), ((1, j), (0, i + 1), (1, j + 1), (0, i))):
         if abs(rel[axis] - line) <= tol:
@@ -58,7 +58,7 @@ class Wake:
         ident, added = self._next, False
         for a, b in zip(path[:-1], path[1:]):
             i, j = (int(k) for k in np.floor(((a + b) / 2 - lat.origin) / lat.dx - 0.5))
-            if not (0 <= j < lat.ny - 1 and 0 <= i < lat.nx - 1) or (j, i) in self.ends:
+            if not self._inside(j, i) or (j, i) in self.ends:
                 continue
             edges = _edge_of(lat, j, i, a), _edge_of(lat, j, i, b)
             if None in edges:
@@ -94,19 +94,18 @@ class Wake:
         return bool(new)
 
     def crossed(self, candidates: np.ndarray, sides) -> list[tuple[int, int]]:
-        """The ``candidates`` not converted that the crack crosses (some edge cut)."""
+        """The elements (j, i) of ``candidates`` ``(ny - 1, nx - 1)`` bool not converted that the
+        crack crosses (some edge cut in ``sides``)."""
         return [(j, i) for j, i in self._open(candidates) if any(map(sides.separated, element_edges(j, i)))]
 
     def _open(self, candidates: np.ndarray) -> list[tuple[int, int]]:
+        """The elements (j, i) of ``candidates`` not converted yet."""
         return [(int(j), int(i)) for j, i in np.argwhere(candidates) if (int(j), int(i)) not in self.ends]
 
 
     def _join(self, new) -> None:
         """Give the ``new`` elements path ids and orientations from the pieces they touch."""
-        holders: dict[Edge, list] = {}
-        for element, edges in self.ends.items():
-            for edge in edges:
-                holders.setdefault(edge, []).append(element)
+        holders = self._holders()
         fresh = set(new)
         for seed in new:
             if seed not in fresh:
@@ -127,8 +126,9 @@ class Wake:
             kept = [e for e in component if self.path.get(e) == ident] or [seed]
             joined = {self.path[e]: (e, list(self.ends[e])) for e in component if self.path.get(e, ident) != ident}
             self._orient(kept, set(component), holders)
-            for other, (element, ends) in joined.items():  # a path that joins keeps its rows, turned if it turned
-                self.renamed[other] = (ident, self.ends[element] != ends)
+            for other, (element, ends) in joined.items():  # a path that joins whole keeps its rows, turned if it turned
+                if all(self.path.get(e) != other for e in self.ends if e not in seen):
+                    self.renamed[other] = (ident, self.ends[element] != ends)
             for element in component:
                 self.path[element] = ident
             fresh -= seen
@@ -165,13 +165,17 @@ class Wake:
     def beyond_ends(self) -> list[tuple[int, int]]:
         """The elements (inside the lattice) across the open ends of the paths: where the crack
         goes on unconverted, so they must stay PD."""
-        count: dict[Edge, int] = {}
-        for edges in self.ends.values():
+        return [(j, i) for edge, held in self._holders().items() if len(held) == 1
+                for j, i in edge_elements(edge) if (j, i) not in self.ends and self._inside(j, i)]
+
+    def _holders(self) -> dict[Edge, list]:
+        """edge → the converted elements that hold it (one or two)."""
+        holders: dict[Edge, list] = {}
+        for element, edges in self.ends.items():
             for edge in edges:
-                count[edge] = count.get(edge, 0) + 1
-        out = []
-        for edge, n in count.items():
-            for j, i in edge_elements(edge) if n == 1 else ():
-                if (j, i) not in self.ends and 0 <= j < self.lattice.ny - 1 and 0 <= i < self.lattice.nx - 1:
-                    out.append((j, i))
-        return out
+                holders.setdefault(edge, []).append(element)
+        return holders
+
+    def _inside(self, j: int, i: int) -> bool:
+        """Whether element (j, i) is in the lattice."""
+        return 0 <= j < self.lattice.ny - 1 and 0 <= i < self.lattice.nx - 1

@@ -252,7 +252,7 @@ class RunData:
     float32; ``displacement`` (m), ``velocity`` (m/s): ``(n_dumps, 2, ny, nx)``, ``bonds`` (a
     :class:`~jaxpd.pd.table.BondTable`) and ``bond_intact`` ``(n_dumps, n_bonds)`` bool: None
     unless the run saved its fields (``save_fields``). ``region``: ``(ny, nx)`` region ids;
-    ``regions``: ``(n_dumps, ny, nx)`` those of each dump in a run whose region moves, else None.
+    ``regions``: ``(n_dumps, ny, nx)`` int8, those of each dump in a run whose region moves, else None.
     """
 
     path: str

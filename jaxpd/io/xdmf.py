@@ -68,6 +68,16 @@ def _source(source: str, layout: dict, name: str) -> h5py.VirtualSource:
     return h5py.VirtualSource(source, "/" + name, shape=shape, dtype=dtype)
 
 
+def _scalar_view(g: h5py.File, name: str, source: str, layout: dict, dataset: str, dump, fill) -> None:
+    """The ``(n_nodes,)`` view ``name`` of the results' ``dataset`` (of its dump ``dump``, or whole
+    when None), ``fill`` where the results are unreadable."""
+    shape, dtype = layout["datasets"][dataset]
+    view = h5py.VirtualLayout(shape=(int(np.prod(shape[1:] if dump is not None else shape)),), dtype=dtype)
+    src = _source(source, layout, dataset)
+    view[:] = src if dump is None else src[dump]
+    g.create_virtual_dataset(name, view, fillvalue=fill)
+
+
 def _write_views(path: Path, source: str, layout: dict) -> None:
     """The HDF5 file of views (see the module docstring) on the results file ``source`` (relative path)."""
     n = layout["nx"] * layout["ny"]
@@ -79,17 +89,11 @@ def _write_views(path: Path, source: str, layout: dict) -> None:
         g.create_dataset("quads", data=_quads(layout["nx"], layout["ny"]), compression="gzip")
         moving = "dumps/region" in layout["datasets"]
         if not moving:
-            region = h5py.VirtualLayout(shape=(n,), dtype=layout["datasets"]["nodes/region"][1])
-            region[:] = _source(source, layout, "nodes/region")
-            g.create_virtual_dataset("region", region, fillvalue=-1)
+            _scalar_view(g, "region", source, layout, "nodes/region", None, -1)
         for k in range(len(layout["times"])):
             if moving:
-                region = h5py.VirtualLayout(shape=(n,), dtype=layout["datasets"]["dumps/region"][1])
-                region[:] = _source(source, layout, "dumps/region")[k]
-                g.create_virtual_dataset(f"region/{k}", region, fillvalue=-1)
-            damage = h5py.VirtualLayout(shape=(n,), dtype=layout["datasets"]["dumps/damage"][1])
-            damage[:] = _source(source, layout, "dumps/damage")[k]
-            g.create_virtual_dataset(f"damage/{k}", damage, fillvalue=np.nan)
+                _scalar_view(g, f"region/{k}", source, layout, "dumps/region", k, -1)
+            _scalar_view(g, f"damage/{k}", source, layout, "dumps/damage", k, np.nan)
             for name in VECTORS:
                 if f"dumps/{name}" in layout["datasets"]:
                     src = _source(source, layout, f"dumps/{name}")

@@ -263,7 +263,7 @@ def _loop(sim: Simulation, state: State, writer, dumps: dict, bonds: BondTable |
             dumps[name].append(fields.get(name))
         if writer is None:
             return
-        writer.append(t, int(s.step), dumps["n_broken"][-1], damage, model.region() if sim.adapt else None, **fields)
+        writer.append(t, int(s.step), dumps["n_broken"][-1], damage, model.region() if sim.adapt is not None else None, **fields)
         k = len(dumps["times"]) - 1
         if checkpoint_every and (k % checkpoint_every == 0 or int(s.step) == sim.n_steps):
             writer.checkpoint([to_host(leaf) for leaf in jax.tree.leaves(whole_state(sim, s))], paths, n_dumps=k + 1,
