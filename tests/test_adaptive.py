@@ -207,16 +207,19 @@ def test_switches_without_fracture_reflect_little(x64):
 @pytest.mark.parametrize("case", [2, 3])
 def test_branching_follows_pure_pd(x64, case):
     """Cases 2 and 3 in float64: the adaptive run branches within 2 mm of pure PD, and its final
-    tips lie within 2 mm of pure PD's."""
+    tips lie within 2 mm of pure PD's. In case 2 every converted wake segment keeps its PD
+    opening within 5 %; case 3 does not reach that (7.8 % at worst, docs/adaptive.md)."""
     problem = jaxpd.Problem.from_dict(jaxpd.branching(case, dtype="float64").config["problem"])
-    cracks = {}
+    cracks, sims = {}, {}
     for kind in ("pd", "adaptive"):
-        result = jaxpd.run(jaxpd.discretise(problem.replace(model={"kind": kind})), progress=False)
-        cracks[kind] = result.cracks[0]
+        sims[kind] = jaxpd.discretise(problem.replace(model={"kind": kind}))
+        cracks[kind] = jaxpd.run(sims[kind], progress=False).cracks[0]
     pd, adaptive = cracks["pd"], cracks["adaptive"]
     assert abs(adaptive.branch_point[0] - pd.branch_point[0]) < 2e-3
     gaps = np.hypot(*(adaptive.tips[-1][:, None] - pd.tips[-1][None]).T)
     assert len(adaptive.tips[-1]) == len(pd.tips[-1]) == 2 and gaps.min(axis=0).max() < 2e-3
+    if case == 2:
+        assert sims["adaptive"].adapt.report()["max_opening_gap"] < 0.05
 
 
 @pytest.mark.slow
