@@ -84,37 +84,53 @@ class AdaptiveModel(AbstractLumpedModel):
         return PDForce(bonds=self.bonds, s_c=self.s_c, horizon=self.horizon,
                        rows=jnp.ones(self.kinds.shape, self.dtype), rule=self.rule)
 
-    def _window_force(self, k: int) -> PDForce:
+    def _window_force(self, family, breakable, rows) -> PDForce:
+        """The PD force of one window from its ``family``, ``breakable`` ``(n_off, Hw+2P, Ww+2P)``
+        and own ``rows`` ``(Hw, Ww)``."""
         b = self.bonds
-        family = BondFamily(offsets=b.offsets, halo=b.halo, unit=b.unit, length=b.length, stiffness=b.stiffness,
-                            family=self.window_family[k], breakable=self.window_breakable[k])
-        return PDForce(bonds=family, s_c=self.s_c, horizon=self.horizon, rows=self.window_rows[k], rule=self.rule)
+        bonds = BondFamily(offsets=b.offsets, halo=b.halo, unit=b.unit, length=b.length, stiffness=b.stiffness,
+                           family=family, breakable=breakable)
+        return PDForce(bonds=bonds, s_c=self.s_c, horizon=self.horizon, rows=rows, rule=self.rule)
 
     def _windows(self, u, history, update: bool):
-        """Bond forces of every window added to ``(2, ny, nx)`` zeros, and the history after breaking."""
+        """Bond forces of every window added to ``(2, ny, nx)`` zeros, and the history after breaking.
+
+        The windows are visited one after another by a ``lax.fori_loop`` (one window body to
+        compile, whatever K). A window holding no PD node (the region needs fewer than K) is
+        skipped by a ``lax.cond``. Its operands are the window's own slices (displacement,
+        history, family, rows), cut out of the stacked window arrays and of the whole-lattice
+        arrays before it and written back after
+        it: as buffers of their own they keep the bond loop as fast as a static window's (a
+        slice at a traced index fused into every offset's arithmetic made it about 4x slower),
+        and XLA updates the whole-lattice arrays in place instead of copying them into and out
+        of the branches."""
         hw, ww = self.window_shape
         p = self.bonds.halo
         broken = self.rule.initial(jnp.zeros((), bool), self.dtype)
-        total = jnp.zeros_like(u)
-        for k in range(self.n_windows):
 
-            def window(carry, k=k):
-                total, history = carry
-                r0, c0 = self.origins[k, 0], self.origins[k, 1]
-                zero = jnp.zeros((), r0.dtype)
-                u_w = jax.lax.dynamic_slice(u, (zero, r0, c0), (2, hw, ww))
-                h_w = jax.lax.dynamic_slice(history, (zero, r0, c0), (history.shape[0], hw + 2 * p, ww + 2 * p))
-                family = self.window_family[k]
-                force = self._window_force(k)
+        def visit(k, carry):
+            total, history = carry
+            at = (jnp.zeros((), self.origins.dtype), self.origins[k, 0], self.origins[k, 1])
+            own = [jax.lax.dynamic_index_in_dim(a, k, keepdims=False)
+                   for a in (self.window_family, self.window_breakable, self.window_rows)]
+
+            def window(h_w, u_w, family, breakable, rows):
+                force = self._window_force(family, breakable, rows)
                 f_w, h_new = force.padded_forces(force.bonds.pad(u_w), jnp.where(family, h_w, broken), update)
-                if update:
-                    history = jax.lax.dynamic_update_slice(history, jnp.where(family, h_new, h_w), (zero, r0, c0))
-                placed = jax.lax.dynamic_slice(total, (zero, r0, c0), (2, hw, ww)) + f_w
-                return jax.lax.dynamic_update_slice(total, placed, (zero, r0, c0)), history
+                return f_w, jnp.where(family, h_new, h_w)
 
-            # a window holding no PD node (the region needs fewer than K) is skipped, not evaluated
-            total, history = jax.lax.cond(self.window_rows[k].any(), window, lambda carry: carry, (total, history))
-        return total, history
+            def idle(h_w, *_):
+                return jnp.zeros((2, hw, ww), u.dtype), h_w
+
+            h_w = jax.lax.dynamic_slice(history, at, (history.shape[0], hw + 2 * p, ww + 2 * p))
+            u_w = jax.lax.dynamic_slice(u, at, (2, hw, ww))
+            f_w, h_w = jax.lax.cond(own[2].any(), window, idle, h_w, u_w, *own)
+            if update:
+                history = jax.lax.dynamic_update_slice(history, h_w, at)
+            total = jax.lax.dynamic_update_slice(total, jax.lax.dynamic_slice(total, at, (2, hw, ww)) + f_w, at)
+            return total, history
+
+        return jax.lax.fori_loop(0, self.n_windows, visit, (jnp.zeros_like(u), history))
 
     def _xfe(self, dofs):
         return stiffness_action(dofs[0], dofs[1], self.element_stiffness, self.enrichment, self.xfe_rows)
