@@ -38,6 +38,7 @@ from jaxpd.geometry import Segment as Segment
 from jaxpd.grad import MeanSpeed as MeanSpeed
 from jaxpd.grad import SpeedHistory as SpeedHistory
 from jaxpd.grad import calibrate as calibrate
+from jaxpd.grad import observe_adaptive as observe_adaptive
 from jaxpd.grad import observe_run as observe_run
 from jaxpd.grad import observe_run_reverse as observe_run_reverse
 from jaxpd.grad import soft_tip_x as soft_tip_x

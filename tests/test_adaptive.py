@@ -16,8 +16,11 @@ from jaxpd.adaptive.tracks import _centred
 from jaxpd.adaptive.verify import switch_consistency
 from jaxpd.adaptive.wake import Wake
 from jaxpd.geometry import Lattice, Segment
+from jaxpd.grad import tip_observable
+from jaxpd.grad.calibration import calibrate, synthetic_target, tip_history
 from jaxpd.materials import duran50, micromodulus
 from jaxpd.pd.bonds import build_family
+from jaxpd.pd.breaking import SigmoidBreaking, StraightThroughBreaking
 from jaxpd.solve import simulate
 
 
@@ -150,10 +153,21 @@ def test_windows_hold_their_nodes_and_refuse_too_many():
 
 
 def test_built_in_cases_run_adaptive():
-    """--model adaptive on a built-in case: the plate keeps its problem, the model is adaptive."""
+    """--model adaptive on a built-in case: the plate keeps its problem, the model is adaptive;
+    the gradient paths that would trace a whole run refuse it and name observe_adaptive, which
+    refuses parameters its switches cannot carry."""
     sim = jaxpd.branching(1, model="adaptive")
     assert sim.adapt is not None and sim.config["problem"]["model"]["kind"] == "adaptive"
     assert 0 < sim.adapt.pd.sum() < 0.2 * sim.lattice.n_nodes  # a disc around the tip, XFE elsewhere
+    observable = tip_observable(sim.lattice, sim.cracks[0])
+    with pytest.raises(ValueError, match="observe_adaptive"):
+        jaxpd.observe_run(sim.model, sim.state, sim.dt, 1, 10, observable)
+    with pytest.raises(ValueError, match="observe_adaptive"):
+        tip_history(sim, sim.model.s_c, StraightThroughBreaking())
+    with pytest.raises(ValueError, match="parameters must be among"):
+        jaxpd.observe_adaptive(sim, observable, {"E": 1e9})
+    with pytest.raises(ValueError, match="not E or the loads"):
+        sim.adapt.reset(sim.model.with_parameters(E=2 * float(sim.model.material.E)))
 
 
 def test_options_are_checked():
@@ -248,3 +262,37 @@ def test_kalthoff_winkler_follows_the_coupled_model(x64):
     adaptive = jaxpd.run(jaxpd.discretise(problem.replace(model={"kind": "adaptive"})), progress=False).summary
     np.testing.assert_allclose(adaptive["crack_angle_deg"], coupled["crack_angle_deg"], atol=3.0)
     np.testing.assert_allclose(adaptive["initiation_time_s"], coupled["initiation_time_s"], atol=2.5e-6 + 1e-12)
+
+
+@pytest.mark.slow
+def test_tangents_cross_the_switches(x64):
+    """Forward mode through an adaptive run (case 1, float64, sigmoid breaking, 24 µs, about 20
+    switches): the tangent of the smooth tip to log s_c at every dump within 1 % (or 1 µm) of
+    central differences over runs that switch at the same steps; the division starts again on
+    every run, so two hard runs of one simulation give the same damage."""
+    sim = jaxpd.branching(1, dtype="float64", model="adaptive", t_end=24e-6)
+    observable, rule = tip_observable(sim.lattice, sim.cracks[0]), SigmoidBreaking(tau=0.05)
+    s_c = float(sim.model.s_c)
+    _, tangent = jaxpd.observe_adaptive(sim, observable, {"s_c": s_c}, {"s_c": s_c}, rule=rule)
+    switched = [e["step"] for e in sim.adapt.events]
+    sides = []
+    for factor in (1 + 1e-4, 1 - 1e-4):
+        sides.append(np.asarray(jaxpd.observe_adaptive(sim, observable, {"s_c": factor * s_c}, rule=rule)[0]))
+        assert [e["step"] for e in sim.adapt.events] == switched
+    central = (sides[0] - sides[1]) / 2e-4
+    assert len(switched) > 5 and np.abs(central).max() > 5e-3  # the tip moved, and s_c moves it
+    np.testing.assert_allclose(np.asarray(tangent), central, rtol=1e-2, atol=1e-6)
+    first, second = (jaxpd.run(sim, progress=False) for _ in range(2))
+    np.testing.assert_array_equal(first.damage, second.damage)
+
+
+@pytest.mark.slow
+def test_calibrate_an_adaptive_run():
+    """calibrate on the adaptive soda-lime plate (case 1): from 1.2 s_c*, three Adam steps lower
+    the loss at every step and move s_c toward the s_c* of the synthetic target."""
+    sim = jaxpd.crack_speed(1, model="adaptive")
+    s_c = float(sim.model.s_c)
+    cal = calibrate(sim, synthetic_target(sim), start=1.2 * s_c, steps=3)
+    values, losses = np.array(cal.history).T
+    assert np.all(np.diff(losses) < 0) and np.all(np.diff(values) < 0) and cal.value / s_c < 1.12
+    assert cal.verification.summary["status"] == "ok" and "adaptive" in cal.verification.summary

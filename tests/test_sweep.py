@@ -249,3 +249,22 @@ def test_delta_study_converges():
     branch = [r["branch_x_m"] for r in rows]
     assert all(b is not None and 64e-3 <= b <= 76e-3 for b in branch)
     assert abs(branch[1] - branch[2]) <= 3e-3
+
+
+@pytest.mark.slow
+def test_adaptive_member_runs_alone_and_equals_a_lone_run(tmp_path):
+    """An adaptive member (its region switches on the host) runs in a bucket of one after the
+    vmapped buckets: its dumps, final state, summary and switch log are those of jaxpd.run, and
+    the sweep file holds its dumps."""
+    sims = [jaxpd.crack_speed(1, model="adaptive", t_end=12e-6), jaxpd.crack_speed(1, t_end=12e-6)]
+    out = tmp_path / "sweep.h5"
+    result = sweep(sims, out, progress=False)
+    assert [b["members"] for b in result.buckets] == [[1], [0]] and result.buckets[1]["adaptive"]
+    member, alone = result.members[0], _alone(sims[0])
+    assert member.status == "ok" and alone.summary["adaptive"]["switches"]
+    np.testing.assert_array_equal(member.damage, alone.damage)
+    for a, b in zip(member.state.u, alone.state.u):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert member.summary["adaptive"]["switches"] == alone.summary["adaptive"]["switches"]
+    assert member.summary["tip_x_m"] == alone.summary["tip_x_m"]
+    np.testing.assert_array_equal(read_sweep(out).runs[0].damage, member.damage)

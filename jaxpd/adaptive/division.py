@@ -20,6 +20,7 @@ so PD and XFE carry a wave alike and a node that switches sides meets the same m
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 
@@ -185,9 +186,27 @@ class AdaptiveDivision:
 
     def start(self, dump_every: int, model: AdaptiveModel) -> None:
         """Take the run's dump interval (steps; the default switch interval is a quarter of it)
-        and its first model (with the run's load schedule)."""
+        and its first model (with the run's load schedule); :meth:`reset` comes back here."""
         self.switch_every = self._switch_every or max(1, dump_every // 4)
         self.model = model
+        self._fresh = (copy.deepcopy(self.wake), copy.deepcopy(self.tracks), self.pd, self.layout, model)
+
+    def reset(self, model: AdaptiveModel | None = None) -> AdaptiveModel:
+        """Go back to the start of the run (region, wake, tip tracks, switch log), so the same
+        simulation can run again; returns the first model. ``model``: a first model other than
+        the run's own, e.g. ``sim.model.with_parameters(s_c=...)`` or with another breaking rule;
+        every model the division builds then takes its critical stretch, material (G_c) and
+        breaking rule. Its other parameters (E, loads) must be the run's own."""
+        wake, tracks, pd, layout, first = self._fresh
+        model = first if model is None else model
+        same = isinstance(model, AdaptiveModel) and float(model.material.E) == float(first.material.E) and all(
+            np.array_equal(to_host(a), to_host(b)) for a, b in zip(model.load, first.load))
+        require(same, "an adaptive run restarts from its own first model, with only its s_c, G_c or breaking rule "
+                "changed (not E or the loads)")
+        self.wake, self.tracks, self.pd, self.layout = copy.deepcopy(wake), copy.deepcopy(tracks), pd, layout
+        self.s_c, self.material, self.rule = model.s_c, model.material, model.rule
+        self.model, self.events, self._last_step, self.transfer_rows = model, [], 0, None
+        return model
 
     # -- dividing -------------------------------------------------------------------------------
     def _bonds(self, force: PDForce, history):
@@ -382,7 +401,9 @@ class AdaptiveDivision:
         """``(state, fresh)``: ``state`` on the new model, grid dofs as they are, enriched rows by
         (path, node) (those of a path that joined another under its new id, negated if it turned
         round; the surviving path's own row first), the jump of the field across the crack
-        (``sides``) on the ``fresh`` rows (new ones), the acceleration recomputed."""
+        (``sides``) on the ``fresh`` rows (new ones), the acceleration recomputed. The map of
+        the enriched rows stays as :attr:`transfer_rows` ``(grid (2, ny, nx), table (capacity, 2))
+        -> table`` until the next switch."""
         old_rows = {}
         rows = list(enumerate(zip(self.layout.dof_crack.tolist(), self.layout.dof_node.tolist())))
         for r, (c, n) in sorted(rows, key=lambda row: row[1][0] in self.wake.renamed):
@@ -402,6 +423,7 @@ class AdaptiveDivision:
                 out[fresh] = jump_dofs(layout, grid, fresh, sides)
             return jnp.asarray(out, self.dtype)
 
+        self.transfer_rows = enriched  # linear in (grid, table): tangents cross the switch the same way
         u = (state.u[0], enriched(state.u[0], state.u[1]))
         v = (state.v[0], enriched(state.v[0], state.v[1]))
         a, history = self._restart(new, u, state.bonds, state.t)

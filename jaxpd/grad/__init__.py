@@ -1,5 +1,6 @@
 """Gradients through runs: smooth crack observables, differentiable runs, calibration with optax."""
 
+from jaxpd.grad.adaptive import observe_adaptive as observe_adaptive
 from jaxpd.grad.calibration import Calibration as Calibration
 from jaxpd.grad.calibration import MeanSpeed as MeanSpeed
 from jaxpd.grad.calibration import SpeedHistory as SpeedHistory

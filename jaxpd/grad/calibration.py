@@ -16,6 +16,7 @@ import numpy as np
 import optax
 
 from jaxpd.checks import require, require_choice, require_positive
+from jaxpd.grad.adaptive import observe_adaptive
 from jaxpd.grad.observables import observe_run, observe_run_reverse, soft_tip_x, tip_observable, window_slope
 from jaxpd.pd.breaking import BreakingRule, StraightThroughBreaking
 from jaxpd.run import Simulation, run
@@ -97,11 +98,17 @@ def with_rule(sim: Simulation, rule: BreakingRule):
     return sim.model.with_breaking_rule(rule, sim.state.bonds)
 
 
+def _require_static(sim: Simulation) -> None:
+    require(sim.adapt is None, "an adaptive run switches on the host and cannot be traced whole: use "
+            "jaxpd.grad.observe_adaptive (forward mode) or calibrate")
+
+
 def tip_history(sim: Simulation, s_c, rule: BreakingRule) -> jnp.ndarray:
     """Smooth tip x position (m) at every dump of ``sim`` run with critical stretch ``s_c`` and ``rule``.
 
     Differentiable in ``s_c``; returns ``(n_dumps + 1,)``.
     """
+    _require_static(sim)
     require(sim.n_steps % sim.dump_every == 0, "calibration needs t_end to be a whole number of dump intervals")
     model, history0 = with_rule(sim, rule)
     return _tips(sim, model.with_parameters(s_c=s_c), history0)
@@ -125,6 +132,7 @@ def speed_function(sim: Simulation, rule: BreakingRule, t_start: float, t_end: f
     instead: reverse mode only, binomial checkpointing with that many stored states. The nominal
     ``theta`` is :func:`nominal_theta`.
     """
+    _require_static(sim)
     require(sim.n_steps % sim.dump_every == 0, "needs t_end to be a whole number of dump intervals")
     times = dump_times(sim)
     model, history0 = with_rule(sim, rule)
@@ -151,27 +159,38 @@ def nominal_theta(sim: Simulation) -> jnp.ndarray:
     return jnp.asarray([float(p["s_c"]), float(p["E"]), 1.0], sim.model.dtype)
 
 
-def _loss_fn(sim: Simulation, target, rule: BreakingRule):
+def _tip_loss(sim: Simulation, target):
+    """``loss(tips)``: the squared relative misfit of the tips at every dump ``(n_dumps + 1,)`` (m)
+    to ``target`` (see :func:`calibrate`)."""
     require(sim.n_steps % sim.dump_every == 0, "calibration needs t_end to be a whole number of dump intervals")
     times = dump_times(sim)
-    model, history0 = with_rule(sim, rule)
     if isinstance(target, SpeedHistory):
         require(len(target.times) == len(times) and np.allclose(target.times, times, rtol=0, atol=1e-12),
                 "target times must equal the simulation's dump times")
         advance = np.concatenate([[0.0], np.cumsum(np.asarray(target.speeds[1:]) * np.diff(times))])
         scale = max(float(np.abs(advance).max()), 1e-6)
+        return lambda tips: jnp.mean(((tips - tips[0]) - advance) ** 2) / scale**2
+    require_positive("target speed", target.speed, "m/s")
+    return lambda tips: ((window_slope(times, tips, target.t_start, target.t_end) - target.speed) / target.speed) ** 2
 
-        def loss(params):
-            tips = _tips(sim, model.with_parameters(**params), history0)
-            return jnp.mean(((tips - tips[0]) - advance) ** 2) / scale**2
-    else:
-        require_positive("target speed", target.speed, "m/s")
 
-        def loss(params):
-            v = window_slope(times, _tips(sim, model.with_parameters(**params), history0), target.t_start, target.t_end)
-            return ((v - target.speed) / target.speed) ** 2
+def _value_and_slope(sim: Simulation, target, parameter: str, rule: BreakingRule):
+    """``value_and_slope(log_value)``: the loss at ``parameter`` = exp(log_value) and its
+    derivative in log_value, by forward mode (a jitted ``jvp`` of the whole run, or for an
+    adaptive run :func:`~jaxpd.grad.observe_adaptive` chunk by chunk)."""
+    of_tips = _tip_loss(sim, target)
+    if sim.adapt is not None:
+        observable = tip_observable(sim.lattice, sim.cracks[0])
 
-    return loss
+        def adaptive(log_value):
+            value = jnp.exp(log_value)
+            tips, tips_t = observe_adaptive(sim, observable, {parameter: value}, {parameter: value}, rule=rule)
+            return jax.jvp(of_tips, (tips,), (tips_t,))
+
+        return adaptive
+    model, history0 = with_rule(sim, rule)
+    loss = lambda p: of_tips(_tips(sim, model.with_parameters(**{parameter: jnp.exp(p)}), history0))  # noqa: E731
+    return jax.jit(lambda log_value: jax.jvp(loss, (log_value,), (jnp.ones_like(log_value),)))
 
 
 def calibrate(sim: Simulation, target, *, parameter: str = "s_c", start: float, steps: int = 40,
@@ -191,12 +210,7 @@ def calibrate(sim: Simulation, target, *, parameter: str = "s_c", start: float, 
     require_choice("parameter", parameter, PARAMETERS)
     require_positive("start", start)
     require(steps >= 1, f"steps must be >= 1, got {steps}")
-    loss = _loss_fn(sim, target, rule)
-
-    @jax.jit
-    def value_and_slope(log_value):
-        return jax.jvp(lambda p: loss({parameter: jnp.exp(p)}), (log_value,), (jnp.ones_like(log_value),))
-
+    value_and_slope = _value_and_slope(sim, target, parameter, rule)
     optimiser = optax.adam(learning_rate)
     theta = jnp.log(jnp.asarray(start, sim.model.dtype))
     opt_state = optimiser.init(theta)

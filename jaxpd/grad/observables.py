@@ -13,6 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxpd.adaptive.model import AdaptiveModel
+from jaxpd.checks import require
 from jaxpd.geometry import Lattice, Segment
 from jaxpd.observe import TIP_THRESHOLD
 from jaxpd.solve import (
@@ -51,6 +53,11 @@ def soft_tip_x(damage: jnp.ndarray, lattice: Lattice, crack: Segment, *, thresho
     return tip + lattice.dx * jnp.sum(jnp.where(ahead, column, 0.0))
 
 
+def _require_static(model) -> None:
+    require(not isinstance(model, AdaptiveModel), "an adaptive model's region moves on the host between chunks: "
+            "run it with jaxpd.grad.observe_adaptive (forward mode), not observe_run")
+
+
 def observe_run(model, state: State, dt, n_dumps: int, steps_per_dump: int, observable: Callable, *,
                 scheme: AbstractScheme = CentralDifference(),
                 adjoint: AbstractAdjoint = RecursiveCheckpointAdjoint()) -> jnp.ndarray:
@@ -60,7 +67,9 @@ def observe_run(model, state: State, dt, n_dumps: int, steps_per_dump: int, obse
     Differentiable in everything ``model`` holds. Forward mode (``jax.jvp``) needs memory
     independent of the number of steps. For reverse mode the default adjoint nests checkpointed
     scans (:class:`~jaxpd.solve.RecursiveCheckpointAdjoint`); :func:`observe_run_reverse` needs less.
+    An adaptive run's region moves on the host: :func:`~jaxpd.grad.observe_adaptive` runs it.
     """
+    _require_static(model)
     return simulate(model, state, scheme, dt, n_steps=n_dumps * steps_per_dump, save=observable,
                     save_every=steps_per_dump, save_t0=True, adjoint=adjoint).saved
 
@@ -75,6 +84,7 @@ def observe_run_reverse(model, history0, dt, n_dumps: int, steps_per_dump: int, 
     (:class:`~jaxpd.solve.Initial`), so no residual outlives a step: memory ≈ ``snapshots``
     states plus one step's reverse pass.
     """
+    _require_static(model)
     return simulate(model, Initial(history0), scheme, dt, n_steps=n_dumps * steps_per_dump, save=observable,
                     save_every=steps_per_dump, save_t0=True, adjoint=BinomialCheckpointAdjoint(snapshots)).saved
 

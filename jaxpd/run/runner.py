@@ -165,6 +165,8 @@ def run(sim: Simulation, out=None, *, save_fields: bool = False, keep_fields: bo
     """
     require(isinstance(checkpoint_every, int) and 0 <= checkpoint_every <= MAX_CHECKPOINT_EVERY,
             f"checkpoint_every must be an integer in [0, {MAX_CHECKPOINT_EVERY}], got {checkpoint_every!r}")
+    if sim.adapt is not None:
+        sim.adapt.reset(sim.model)  # a second run of the same simulation starts from the first region
     bonds = _bonds(sim) if (save_fields or keep_fields) else None
     region = sim.model.region()  # on every process: it reads bond arrays split over them
     writer = (DumpWriter(out, sim.lattice, case=sim.name, config=sim.config, region=region,

@@ -6,6 +6,8 @@ returns one unpadded result per member. A member whose state stops being finite 
 and frozen; the others go on. Pure-PD members of different lattice size or horizon share a bucket
 when padding them to a common capacity (:mod:`jaxpd.sweeps.padding`) wastes at most ``max_waste`` of the
 bucket's work; other models (coupled, XFEM) share a bucket only with members of identical shapes.
+An adaptive member (its PD region moves on the host between chunks) runs on its own, after the
+buckets, in a bucket of one.
 """
 
 from __future__ import annotations
@@ -14,13 +16,14 @@ import dataclasses
 import math
 import sys
 import time
+import warnings
 from typing import Sequence
 
 import jax
 import numpy as np
 
 from jaxpd.arrays import to_host
-from jaxpd.checks import require, warn
+from jaxpd.checks import JaxpdWarning, require, warn
 from jaxpd.io.hdf5 import DAMAGE_DTYPE
 from jaxpd.observe import CrackHistory
 from jaxpd.run import Simulation, summarize_simulation
@@ -38,7 +41,8 @@ class MemberResult:
     - ``times`` ``(n_dumps,)`` (s), ``damage`` ``(n_dumps, ny, nx)`` float32, ``n_broken``: the
       dumps (a failed member keeps those before its failure); ``cracks``, ``summary``: as
       :class:`jaxpd.run.Result`.
-    - ``state``: the final state (the unpadded model's layout); ``bucket``: the index of its bucket;
+    - ``state``: the final state (the unpadded model's layout; None for a failed adaptive member);
+      ``bucket``: the index of its bucket;
       ``wall_s``: the bucket's wall time divided among its members (s).
     """
 
@@ -244,8 +248,6 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
     """
     sims = list(sims)
     require(len(sims) > 0, "sweep needs at least one member")
-    require(all(s.adapt is None for s in sims), "sweep members must not be adaptive (model.kind = 'adaptive' "
-            "switches its region on the host between chunks, one run at a time): run them with jaxpd.run")
     require(all(s.mesh is None for s in sims), "sweep members must be on one device each (not jaxpd.shard()ed): "
             "a sweep spreads its members over the devices itself")
     labels = [f"{s.name}[{k}]" for k, s in enumerate(sims)] if labels is None else list(labels)
@@ -254,7 +256,8 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
             f"batch_size must be an integer >= 1, got {batch_size!r}")
     devices = list(jax.devices() if devices is None else devices)
     writer = _writer(out, sims, labels, study, overwrite)
-    plan = plan_buckets(sims, max_waste)
+    static = [k for k, s in enumerate(sims) if s.adapt is None]
+    plan = [[static[j] for j in members] for members in plan_buckets([sims[k] for k in static], max_waste)]
     results: list[MemberResult | None] = [None] * len(sims)
     bar = _progress(sum(s.n_steps for s in sims), progress)
     buckets = []
@@ -278,6 +281,16 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
                     writer.finish_member(k, results[k].summary)
                 for message in results[k].summary.get("warnings", []):
                     warn(f"{labels[k]}: {message}")
+        for k in (k for k, s in enumerate(sims) if s.adapt is not None):
+            results[k] = _run_adaptive(sims[k], labels[k], k, writer, len(buckets))
+            buckets.append(dict(members=[k], group_size=1, devices=1, wall_s=results[k].wall_s, capacity=None,
+                                adaptive=True))
+            if writer is not None:
+                writer.finish_member(k, results[k].summary)
+            for message in results[k].summary.get("warnings", []):
+                warn(f"{labels[k]}: {message}")
+            if bar is not None:
+                bar.update(sims[k].n_steps)
         result = SweepResult(members=results, buckets=buckets, wall_s=time.perf_counter() - start)
         if writer is not None:
             writer.finish(result.table())
@@ -287,6 +300,50 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
         if writer is not None:
             writer.close()
     return result
+
+
+class _MemberDumps:
+    """The dump sink of the run loop for one member of the sweep file (no checkpoints)."""
+
+    def __init__(self, writer, index: int):
+        self.writer, self.index = writer, index
+
+    def append(self, time, step, n_broken, damage, region=None, **fields):
+        self.writer.append(self.index, time, step, n_broken, damage)
+
+    def finish(self, summary: dict) -> None:
+        """Nothing: the sweep writes the member's summary, with its label."""
+
+    def close(self) -> None:
+        """Nothing: the sweep file stays open for the other members."""
+
+
+def _run_adaptive(sim: Simulation, label: str, k: int, writer, b: int) -> MemberResult:
+    """Member ``k``, an adaptive run, on its own: its region switches on the host between chunks,
+    so it cannot share a vmapped program. Dumps go to the sweep file as they come; a member whose
+    state stops being healthy keeps the dumps before it and is reported failed."""
+    from jaxpd.run.runner import RunError, _loop
+
+    start = time.perf_counter()
+    sim.adapt.reset(sim.model)
+    dumps = dict(times=[], damage=[], n_broken=[])
+    sink = None if writer is None else _MemberDumps(writer, k)
+    try:
+        with warnings.catch_warnings():  # the sweep issues the summary's warnings, naming the member
+            warnings.simplefilter("ignore", JaxpdWarning)
+            state = _loop(sim, sim.state, sink, dumps, None, checkpoint_every=0, wall=0.0,
+                          krylov=np.zeros(3, np.int64), save_fields=False, progress=False).state
+        status, result, failed, extra = "ok", "", None, {}
+    except RunError as error:
+        state, status, result, failed = None, "failed", RESULTS[error.result], error.step
+        extra = dict(failed_step=failed, failed_time_s=failed * sim.dt, result=result)
+    wall = time.perf_counter() - start
+    times, damage, broken = np.asarray(dumps["times"]), np.stack(dumps["damage"]), np.asarray(dumps["n_broken"])
+    summary, histories = summarize_simulation(sim, times, damage, wall_s=wall, status=status, label=label, **extra)
+    summary["adaptive"] = sim.adapt.report()
+    return MemberResult(label=label, simulation=sim, status=status, result=result, failed_step=failed, times=times,
+                        damage=damage, n_broken=broken, cracks=histories, summary=summary, state=state, bucket=b,
+                        wall_s=wall)
 
 
 def _writer(out, sims, labels, study, overwrite):
