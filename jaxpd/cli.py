@@ -175,7 +175,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="comma-separated values: paper cases (delta, default 1,2,3), m (default 2,3,4,5), "
                         "or values of the varied option (required)")
     w.add_argument("--dx", type=_number("--dx"), default=0.5e-3, help="lattice spacing of the m study (m)")
-    w.add_argument("--model", default=None, choices=["pd", "coupled"])
+    w.add_argument("--model", default=None, choices=["pd", "coupled", "adaptive"],
+                   help="the members' model (default the case's own); adaptive members run one at a time")
     w.add_argument("--dtype", choices=["float32", "float64"], default="float32")
     w.add_argument("--load", type=_number("--load"), help="fixed edge traction (Pa) or impact velocity (m/s)")
     w.add_argument("--t-end", type=_number("--t-end"), help="simulated time (s)")

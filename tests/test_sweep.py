@@ -255,11 +255,26 @@ def test_delta_study_converges():
 def test_adaptive_member_runs_alone_and_equals_a_lone_run(tmp_path):
     """An adaptive member (its region switches on the host) runs in a bucket of one after the
     vmapped buckets: its dumps, final state, summary and switch log are those of jaxpd.run, and
-    the sweep file holds its dumps."""
-    sims = [jaxpd.crack_speed(1, model="adaptive", t_end=12e-6), jaxpd.crack_speed(1, t_end=12e-6)]
+    the sweep file holds its dumps and their regions. One whose division gives up (its blocks
+    full) is reported failed with the dumps before, and the sweep goes on."""
+    sims = [jaxpd.crack_speed(1, model="adaptive", t_end=12e-6), jaxpd.crack_speed(1, t_end=12e-6),
+            jaxpd.crack_speed(1, model="adaptive", t_end=12e-6)]
+    move, calls = sims[2].adapt.move, []
+
+    def full(model, state, *args, **kwargs):
+        calls.append(int(state.step))
+        if len(calls) == 3:
+            raise ValueError("the adaptive model's enriched blocks are full: raise element_capacity")
+        return move(model, state, *args, **kwargs)
+
+    sims[2].adapt.move = full
     out = tmp_path / "sweep.h5"
     result = sweep(sims, out, progress=False)
-    assert [b["members"] for b in result.buckets] == [[1], [0]] and result.buckets[1]["adaptive"]
+    assert [b["members"] for b in result.buckets] == [[1], [0], [2]] and result.buckets[1]["adaptive"]
+    failed = result.members[2]
+    assert failed.status == "failed" and "element_capacity" in failed.result and failed.failed_step == calls[-1]
+    assert 0 < len(failed.times) < len(result.members[0].times)
+    assert [row["status"] for row in result.table()] == ["ok", "ok", "failed"]
     member, alone = result.members[0], _alone(sims[0])
     assert member.status == "ok" and alone.summary["adaptive"]["switches"]
     np.testing.assert_array_equal(member.damage, alone.damage)
@@ -267,4 +282,6 @@ def test_adaptive_member_runs_alone_and_equals_a_lone_run(tmp_path):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert member.summary["adaptive"]["switches"] == alone.summary["adaptive"]["switches"]
     assert member.summary["tip_x_m"] == alone.summary["tip_x_m"]
-    np.testing.assert_array_equal(read_sweep(out).runs[0].damage, member.damage)
+    data = read_sweep(out).runs[0]
+    np.testing.assert_array_equal(data.damage, member.damage)
+    assert data.regions.shape == member.damage.shape and not np.array_equal(data.regions[0], data.regions[-1])

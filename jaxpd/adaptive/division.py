@@ -183,6 +183,13 @@ class AdaptiveDivision:
         self.model = dataclasses.replace(self.model, critical_dt=np.asarray(self._stable_dt(self.model, history)))
         self.events: list[dict] = []
         self._first_pd, self._last_step = int(self.pd.sum()), 0
+        self.transfer_rows = None
+        self._fresh = (copy.deepcopy(self.wake), copy.deepcopy(self.tracks), self.pd, self.layout, self.model)
+
+    @property
+    def last_switch_step(self) -> int:
+        """The step of the last switch (0 before the first)."""
+        return self._last_step
 
     def start(self, dump_every: int, model: AdaptiveModel) -> None:
         """Take the run's dump interval (steps; the default switch interval is a quarter of it)
@@ -310,8 +317,8 @@ class AdaptiveDivision:
         """``(model, state)`` after following the tips in ``state``: the same ones when the
         region stays, else the rebuilt model and the carried-over state (module docstring)."""
         old = self.pd
-        pd, converted, sides = self._divide(model.pd_window()[0], state.bonds)
         self._last_step = int(state.step)
+        pd, converted, sides = self._divide(model.pd_window()[0], state.bonds)
         if not converted and np.array_equal(pd, old):
             return model, state
         return self.move(model, state, pd, sides, tip_clearance_m=self._clearance(old))

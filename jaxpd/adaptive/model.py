@@ -93,17 +93,16 @@ class AdaptiveModel(AbstractLumpedModel):
         return PDForce(bonds=bonds, s_c=self.s_c, horizon=self.horizon, rows=rows, rule=self.rule)
 
     def _windows(self, u, history, update: bool):
-        """Bond forces of every window added to ``(2, ny, nx)`` zeros, and the history after breaking.
+        """``(force (2, ny, nx) (N), history (n_off, ny+2P, nx+2P))``: the bond forces of every
+        window added to zeros, and the history after breaking (``update``) or as it was.
 
         The windows are visited one after another by a ``lax.fori_loop`` (one window body to
         compile, whatever K). A window holding no PD node (the region needs fewer than K) is
-        skipped by a ``lax.cond``. Its operands are the window's own slices (displacement,
-        history, family, rows), cut out of the stacked window arrays and of the whole-lattice
-        arrays before it and written back after
-        it: as buffers of their own they keep the bond loop as fast as a static window's (a
-        slice at a traced index fused into every offset's arithmetic made it about 4x slower),
-        and XLA updates the whole-lattice arrays in place instead of copying them into and out
-        of the branches."""
+        skipped by a ``lax.cond``. The cond's operands are the window's own slices (displacement,
+        history, family, breakable, rows), cut out before it and written back after it: as
+        buffers of their own they keep the bond loop as fast as a static window's (a slice at a
+        traced index fused into every offset's arithmetic made it about 4x slower), and XLA
+        updates the whole-lattice arrays in place instead of copying them through the branches."""
         hw, ww = self.window_shape
         p = self.bonds.halo
         broken = self.rule.initial(jnp.zeros((), bool), self.dtype)

@@ -42,6 +42,11 @@ def _observe(observable, model, state, model_t, state_t):
 
 
 @eqx.filter_jit
+def _value(observable, model, state):
+    return observable(model, state)
+
+
+@eqx.filter_jit
 def _restart(model, u, history, t, model_t, u_t, history_t):
     """``((a, history), (a_t, history_t))``: the acceleration on a new operator, with tangents."""
     return eqx.filter_jvp(lambda m, d, h: acceleration(m, d, h, t), (model, u, history), (model_t, u_t, history_t))
@@ -59,8 +64,8 @@ def observe_adaptive(sim: Simulation, observable: Callable, parameters: dict, ta
     """``(values, tangents)``: ``observable(model, state)`` at t = 0 and after every dump of the
     adaptive run ``sim`` with its model's ``parameters`` (keywords of ``with_parameters``:
     ``s_c``, or ``G_c`` in J/m²) and breaking ``rule`` (default the run's), stacked to
-    ``(n_dumps + 1, ...)``; and their forward-mode tangents along ``tangents`` (the same keys;
-    None: no tangents, the second item is None).
+    ``(n_dumps + 1, ...)``; and their forward-mode tangents along ``tangents`` (some of the same
+    keys; None: the primal run alone, and the second item is None).
 
     The division starts again from the first region (:meth:`~jaxpd.adaptive.AdaptiveDivision.reset`);
     afterwards it holds this run's switch log. Raises a :class:`~jaxpd.run.RunError` as
@@ -68,21 +73,20 @@ def observe_adaptive(sim: Simulation, observable: Callable, parameters: dict, ta
     """
     require(sim.adapt is not None, "observe_adaptive needs an adaptive run (model.kind = 'adaptive'); use "
             "observe_run for the others")
-    require(set(parameters) <= set(ADAPTIVE_PARAMETERS) and (tangents is None or set(tangents) <= set(parameters)),
+    require(set(parameters) <= set(ADAPTIVE_PARAMETERS),
             f"an adaptive run's parameters must be among {ADAPTIVE_PARAMETERS}, got {sorted(parameters)}")
+    require(tangents is None or set(tangents) <= set(parameters),
+            f"tangents must be along given parameters ({sorted(parameters)}), got {sorted(tangents or {})}")
     require(sim.n_steps % sim.dump_every == 0, "needs t_end to be a whole number of dump intervals")
     first, history0 = sim.model, sim.state.bonds
     if rule is not None:
         first, history0 = first.with_breaking_rule(rule, history0)
     if tangents is None:
-        model, model_t = first.with_parameters(**parameters), None
-    else:
-        model, model_t = eqx.filter_jvp(lambda p: first.with_parameters(**p), (parameters,),
-                                        ({k: tangents.get(k, jnp.zeros_like(v)) for k, v in parameters.items()},))
+        return _primal(sim, sim.adapt.reset(first.with_parameters(**parameters)), history0, observable), None
+    model, model_t = eqx.filter_jvp(lambda p: first.with_parameters(**p), (parameters,),
+                                    ({k: tangents.get(k, jnp.zeros_like(v)) for k, v in parameters.items()},))
     division = sim.adapt
     model = division.reset(model)
-    if model_t is None:
-        model_t = jax.tree.map(jnp.zeros_like, eqx.filter(model, eqx.is_inexact_array))
     state, state_t = eqx.filter_jvp(lambda m: sim.scheme.init(m, history0), (model,), (model_t,))
     value, value_t = _observe(observable, model, state, model_t, state_t)
     values, values_t = [value], [value_t]
@@ -103,5 +107,21 @@ def observe_adaptive(sim: Simulation, observable: Callable, parameters: dict, ta
         value, value_t = _observe(observable, model, state, model_t, state_t)
         values.append(value)
         values_t.append(value_t)
-    stack = lambda items: jax.tree.map(lambda *a: jnp.stack(a), *items)  # noqa: E731
-    return stack(values), (None if tangents is None else stack(values_t))
+    return _stack(values), _stack(values_t)
+
+
+def _stack(items):
+    return jax.tree.map(lambda *a: jnp.stack(a), *items)
+
+
+def _primal(sim: Simulation, model, history0, observable: Callable):
+    """The values of :func:`observe_adaptive` without tangents: the run as :func:`jaxpd.run` steps it."""
+    state = sim.scheme.init(model, history0)
+    values = [_value(observable, model, state)]
+    for _ in range(sim.n_steps // sim.dump_every):
+        for piece in _pieces(sim.dump_every, sim.adapt.switch_every):
+            state = simulate(model, state, sim.scheme, sim.dt, n_steps=piece, adjoint=DirectAdjoint()).state
+            raise_for(state.result, int(state.failed_step), sim)
+            model, state = sim.adapt.switch(model, state)
+        values.append(_value(observable, model, state))
+    return _stack(values)

@@ -98,7 +98,7 @@ def with_rule(sim: Simulation, rule: BreakingRule):
     return sim.model.with_breaking_rule(rule, sim.state.bonds)
 
 
-def _require_static(sim: Simulation) -> None:
+def _refuse_adaptive(sim: Simulation) -> None:
     require(sim.adapt is None, "an adaptive run switches on the host and cannot be traced whole: use "
             "jaxpd.grad.observe_adaptive (forward mode) or calibrate")
 
@@ -108,7 +108,7 @@ def tip_history(sim: Simulation, s_c, rule: BreakingRule) -> jnp.ndarray:
 
     Differentiable in ``s_c``; returns ``(n_dumps + 1,)``.
     """
-    _require_static(sim)
+    _refuse_adaptive(sim)
     require(sim.n_steps % sim.dump_every == 0, "calibration needs t_end to be a whole number of dump intervals")
     model, history0 = with_rule(sim, rule)
     return _tips(sim, model.with_parameters(s_c=s_c), history0)
@@ -132,7 +132,7 @@ def speed_function(sim: Simulation, rule: BreakingRule, t_start: float, t_end: f
     instead: reverse mode only, binomial checkpointing with that many stored states. The nominal
     ``theta`` is :func:`nominal_theta`.
     """
-    _require_static(sim)
+    _refuse_adaptive(sim)
     require(sim.n_steps % sim.dump_every == 0, "needs t_end to be a whole number of dump intervals")
     times = dump_times(sim)
     model, history0 = with_rule(sim, rule)
@@ -160,8 +160,10 @@ def nominal_theta(sim: Simulation) -> jnp.ndarray:
 
 
 def _tip_loss(sim: Simulation, target):
-    """``loss(tips)``: the squared relative misfit of the tips at every dump ``(n_dumps + 1,)`` (m)
-    to ``target`` (see :func:`calibrate`)."""
+    """``loss(tips)`` (dimensionless) of the smooth tips (m) at every dump ``(n_dumps + 1,)``: for a
+    :class:`SpeedHistory`, the mean squared misfit of the tip advance over the target's total
+    advance squared; for a :class:`MeanSpeed`, the squared relative error of the window-slope
+    speed (see :func:`calibrate`)."""
     require(sim.n_steps % sim.dump_every == 0, "calibration needs t_end to be a whole number of dump intervals")
     times = dump_times(sim)
     if isinstance(target, SpeedHistory):

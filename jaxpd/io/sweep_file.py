@@ -31,7 +31,8 @@ def _member_name(index: int) -> str:
 class SweepWriter:
     """Write the members of a sweep into one new HDF5 file.
 
-    ``members``: one ``(label, lattice, case, config, region)`` per member; ``study``: a
+    ``members``: one ``(label, lattice, case, config, region, moving_region)`` per member (the
+    last: the member stores its region per dump, an adaptive run); ``study``: a
     JSON-serialisable description of the sweep. An existing ``path`` is refused unless
     ``overwrite`` (:func:`jaxpd.io.output.create_hdf5`).
     """
@@ -40,15 +41,16 @@ class SweepWriter:
         self.path = str(path)
         self.file = create_hdf5(path, overwrite=overwrite)
         self.file.attrs.update(format=SWEEP_FORMAT, version=__version__, study=json.dumps(study))
-        for k, (label, lattice, case, config, region) in enumerate(members):
+        for k, (label, lattice, case, config, region, moving_region) in enumerate(members):
             g = self.file.create_group(_member_name(k))
-            create_run(g, lattice, case=case, config=config, region=region)
+            create_run(g, lattice, case=case, config=config, region=region, moving_region=moving_region)
             g.attrs.update(label=label, status="running")
         self.file.flush()
 
-    def append(self, index: int, time: float, step: int, n_broken: int, damage: np.ndarray) -> None:
-        """Append one dump to member ``index`` and flush it."""
-        append_dump(self.file[_member_name(index)], time, step, n_broken, damage)
+    def append(self, index: int, time: float, step: int, n_broken: int, damage: np.ndarray, region=None) -> None:
+        """Append one dump to member ``index`` and flush it; ``region`` ``(ny, nx)``: the dump's
+        region ids, for a member that stores them per dump."""
+        append_dump(self.file[_member_name(index)], time, step, n_broken, damage, region)
         self.file.flush()
 
     def finish_member(self, index: int, summary: dict) -> None:

@@ -41,7 +41,8 @@ class MemberResult:
     - ``times`` ``(n_dumps,)`` (s), ``damage`` ``(n_dumps, ny, nx)`` float32, ``n_broken``: the
       dumps (a failed member keeps those before its failure); ``cracks``, ``summary``: as
       :class:`jaxpd.run.Result`.
-    - ``state``: the final state (the unpadded model's layout; None for a failed adaptive member);
+    - ``state``: the final state (the unpadded model's layout; an adaptive member's is on its
+      final region's model, ``simulation.adapt.model``, and None when it failed);
       ``bucket``: the index of its bucket;
       ``wall_s``: the bucket's wall time divided among its members (s).
     """
@@ -256,6 +257,9 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
             f"batch_size must be an integer >= 1, got {batch_size!r}")
     devices = list(jax.devices() if devices is None else devices)
     writer = _writer(out, sims, labels, study, overwrite)
+    for s in sims:
+        if s.adapt is not None:  # refuses a model it cannot restart from before any bucket runs
+            s.adapt.reset(s.model)
     static = [k for k, s in enumerate(sims) if s.adapt is None]
     plan = [[static[j] for j in members] for members in plan_buckets([sims[k] for k in static], max_waste)]
     results: list[MemberResult | None] = [None] * len(sims)
@@ -277,18 +281,12 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
             buckets.append(dict(members=members, group_size=group, devices=len(used), wall_s=wall, capacity=capacity))
             for j, k in enumerate(members):
                 results[k] = _member_result(sims[k], labels[k], bucket, j, records[j], b, wall / len(members))
-                if writer is not None:
-                    writer.finish_member(k, results[k].summary)
-                for message in results[k].summary.get("warnings", []):
-                    warn(f"{labels[k]}: {message}")
+                _finish_member(results[k], k, writer)
         for k in (k for k, s in enumerate(sims) if s.adapt is not None):
             results[k] = _run_adaptive(sims[k], labels[k], k, writer, len(buckets))
             buckets.append(dict(members=[k], group_size=1, devices=1, wall_s=results[k].wall_s, capacity=None,
                                 adaptive=True))
-            if writer is not None:
-                writer.finish_member(k, results[k].summary)
-            for message in results[k].summary.get("warnings", []):
-                warn(f"{labels[k]}: {message}")
+            _finish_member(results[k], k, writer)
             if bar is not None:
                 bar.update(sims[k].n_steps)
         result = SweepResult(members=results, buckets=buckets, wall_s=time.perf_counter() - start)
@@ -309,7 +307,7 @@ class _MemberDumps:
         self.writer, self.index = writer, index
 
     def append(self, time, step, n_broken, damage, region=None, **fields):
-        self.writer.append(self.index, time, step, n_broken, damage)
+        self.writer.append(self.index, time, step, n_broken, damage, region)
 
     def finish(self, summary: dict) -> None:
         """Nothing: the sweep writes the member's summary, with its label."""
@@ -318,10 +316,19 @@ class _MemberDumps:
         """Nothing: the sweep file stays open for the other members."""
 
 
+def _finish_member(member: MemberResult, k: int, writer) -> None:
+    """Write member ``k``'s summary to the sweep file and issue its warnings, naming it."""
+    if writer is not None:
+        writer.finish_member(k, member.summary)
+    for message in member.summary.get("warnings", []):
+        warn(f"{member.label}: {message}")
+
+
 def _run_adaptive(sim: Simulation, label: str, k: int, writer, b: int) -> MemberResult:
     """Member ``k``, an adaptive run, on its own: its region switches on the host between chunks,
-    so it cannot share a vmapped program. Dumps go to the sweep file as they come; a member whose
-    state stops being healthy keeps the dumps before it and is reported failed."""
+    so it cannot share a vmapped program. Dumps (with their regions) go to the sweep file as they
+    come. A member whose state stops being healthy, or whose region or wake outgrows the model's
+    capacities, keeps the dumps before it and is reported failed; its ``state`` is then None."""
     from jaxpd.run.runner import RunError, _loop
 
     start = time.perf_counter()
@@ -331,18 +338,24 @@ def _run_adaptive(sim: Simulation, label: str, k: int, writer, b: int) -> Member
     try:
         with warnings.catch_warnings():  # the sweep issues the summary's warnings, naming the member
             warnings.simplefilter("ignore", JaxpdWarning)
-            state = _loop(sim, sim.state, sink, dumps, None, checkpoint_every=0, wall=0.0,
-                          krylov=np.zeros(3, np.int64), save_fields=False, progress=False).state
-        status, result, failed, extra = "ok", "", None, {}
-    except RunError as error:
-        state, status, result, failed = None, "failed", RESULTS[error.result], error.step
-        extra = dict(failed_step=failed, failed_time_s=failed * sim.dt, result=result)
+            run = _loop(sim, sim.state, sink, dumps, None, checkpoint_every=0, wall=0.0, krylov=np.zeros(3, np.int64),
+                        save_fields=False, progress=False)
+        wall = time.perf_counter() - start
+        summary = dict(run.summary, label=label, wall_s=wall)
+        return MemberResult(label=label, simulation=sim, status="ok", result="", failed_step=None, times=run.times,
+                            damage=run.damage, n_broken=run.n_broken, cracks=run.cracks, summary=summary,
+                            state=run.state, bucket=b, wall_s=wall)
+    except (RunError, ValueError) as error:  # ValueError: the division's capacities (a one-line reason)
+        failed = error.step if isinstance(error, RunError) else sim.adapt.last_switch_step
+        result = RESULTS[error.result] if isinstance(error, RunError) else str(error)
     wall = time.perf_counter() - start
-    times, damage, broken = np.asarray(dumps["times"]), np.stack(dumps["damage"]), np.asarray(dumps["n_broken"])
-    summary, histories = summarize_simulation(sim, times, damage, wall_s=wall, status=status, label=label, **extra)
+    times, broken = np.asarray(dumps["times"]), np.asarray(dumps["n_broken"], int)
+    damage = np.stack(dumps["damage"]) if dumps["damage"] else np.zeros((0,) + sim.lattice.shape, DAMAGE_DTYPE)
+    extra = dict(failed_step=failed, failed_time_s=failed * sim.dt, result=result)
+    summary, histories = summarize_simulation(sim, times, damage, wall_s=wall, status="failed", label=label, **extra)
     summary["adaptive"] = sim.adapt.report()
-    return MemberResult(label=label, simulation=sim, status=status, result=result, failed_step=failed, times=times,
-                        damage=damage, n_broken=broken, cracks=histories, summary=summary, state=state, bucket=b,
+    return MemberResult(label=label, simulation=sim, status="failed", result=result, failed_step=failed, times=times,
+                        damage=damage, n_broken=broken, cracks=histories, summary=summary, state=None, bucket=b,
                         wall_s=wall)
 
 
@@ -351,7 +364,8 @@ def _writer(out, sims, labels, study, overwrite):
         return None
     from jaxpd.io.sweep_file import SweepWriter
 
-    members = [(label, s.lattice, s.name, s.config, s.model.region()) for label, s in zip(labels, sims)]
+    members = [(label, s.lattice, s.name, s.config, s.model.region(), s.adapt is not None)
+               for label, s in zip(labels, sims)]
     return SweepWriter(out, members, study=dict(study or {}, labels=list(labels)), overwrite=overwrite)
 
 
