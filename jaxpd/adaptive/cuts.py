@@ -135,11 +135,13 @@ def path_layout(lattice: Lattice, element_mask: np.ndarray, pieces) -> PathLayou
                       piece_path=piece_path)
 
 
-def node_signs(layout: PathLayout) -> np.ndarray:
-    """``(n_rows,)``: H (±1) of each Heaviside row's node, from the piece of its first cut element."""
+def node_signs(layout: PathLayout, rows=None) -> np.ndarray:
+    """``(len(rows),)``: H (±1) of the node of each Heaviside row in ``rows`` (default all), from
+    the piece of its first cut element."""
+    rows = np.arange(layout.n_rows) if rows is None else np.asarray(rows, int)
     xy = layout.lattice.points()
-    return np.array([np.sign(signed_distance(layout.cracks[piece], xy[node])[0])
-                     for piece, node in zip(layout.first_piece, layout.dof_node)])
+    return np.array([np.sign(signed_distance(layout.cracks[layout.first_piece[r]], xy[layout.dof_node[r]])[0])
+                     for r in rows])
 
 
 def plane_design(xy: np.ndarray, node: int, other: np.ndarray, dx: float) -> np.ndarray | None:
@@ -161,7 +163,7 @@ def jump_dofs(layout: PathLayout, grid: np.ndarray, rows, sides) -> np.ndarray:
     """
     lat = layout.lattice
     xy = lat.points()
-    sign = node_signs(layout)
+    sign = node_signs(layout, rows)
     values = grid.reshape(2, -1)
     out = np.zeros((len(rows), 2))
     for k, r in enumerate(rows):
@@ -174,6 +176,6 @@ def jump_dofs(layout: PathLayout, grid: np.ndarray, rows, sides) -> np.ndarray:
         require(design is not None, f"a crack path has too few nodes on one side of it, near node {divmod(node, lat.nx)} "
                 "(row, column), for its opening: the body is too thin there")
         coef, *_ = np.linalg.lstsq(design, values[:, other].T, rcond=None)
-        jump = (values[:, node] - coef[0]) * sign[r]  # u⁺ − u⁻, the other side's plane at the node
+        jump = (values[:, node] - coef[0]) * sign[k]  # u⁺ − u⁻, the other side's plane at the node
         out[k] = jump / 2
     return out
