@@ -190,7 +190,7 @@ def test_switching_run_keeps_one_program_and_never_restores_a_bond(tmp_path):
     sim = jaxpd.discretise(adaptive.replace(time={"t_end": 30e-6}))
     before = simulate._cache_size()
     result = jaxpd.run(sim, tmp_path / "adaptive.h5", progress=False)
-    assert simulate._cache_size() - before <= 2
+    assert simulate._cache_size() - before <= sim.adapt.report()["stepping_programs"] <= 2
     events = sim.adapt.events
     assert events and sum(e["to_xfe"] for e in events) > 0 and sum(e["to_pd"] for e in events) > 0
     assert np.all(np.diff(result.n_broken) >= 0)

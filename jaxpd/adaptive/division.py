@@ -183,8 +183,17 @@ class AdaptiveDivision:
         self.model = dataclasses.replace(self.model, critical_dt=np.asarray(self._stable_dt(self.model, history)))
         self.events: list[dict] = []
         self._first_pd, self._last_step = int(self.pd.sum()), 0
-        self.transfer_rows = None
+        self.transfer_rows, self._programs = None, set()
         self._fresh = (copy.deepcopy(self.wake), copy.deepcopy(self.tracks), self.pd, self.layout, self.model)
+
+    def stepped(self, n_steps: int, model: AdaptiveModel, state) -> None:
+        """Note a chunk of ``n_steps`` steps of ``(model, state)``. The run's compiled stepping
+        programs are the distinct chunk signatures (steps, pytree structure, leaf shapes and
+        dtypes: what ``jax.jit`` keys its cache on), reported as ``stepping_programs``."""
+        leaves, structure = jax.tree.flatten((model, state))
+        avals = tuple((np.shape(x), str(getattr(x, "dtype", type(x).__name__)),
+                       bool(getattr(x, "weak_type", isinstance(x, (int, float))))) for x in leaves)
+        self._programs.add((n_steps, structure, avals))
 
     @property
     def last_switch_step(self) -> int:
@@ -212,7 +221,7 @@ class AdaptiveDivision:
                 "changed (not E or the loads)")
         self.wake, self.tracks, self.pd, self.layout = copy.deepcopy(wake), copy.deepcopy(tracks), pd, layout
         self.s_c, self.material, self.rule = model.s_c, model.material, model.rule
-        self.model, self.events, self._last_step, self.transfer_rows = model, [], 0, None
+        self.model, self.events, self._last_step, self.transfer_rows, self._programs = model, [], 0, None, set()
         return model
 
     # -- dividing -------------------------------------------------------------------------------
@@ -346,7 +355,8 @@ class AdaptiveDivision:
         """JSON-ready facts of the run so far: every switch (step, time, nodes that turned PD and
         XFE, PD nodes, cut elements, tip clearance to the old region's edge in m, the opening gap
         of the pieces it converted, :meth:`_opening_gap`), the mean PD fraction of the lattice
-        over the steps, the window layout, the smallest clearance and the largest opening gap."""
+        over the steps, the window layout, the smallest clearance, the largest opening gap and
+        the number of compiled stepping programs (:meth:`stepped`)."""
         steps = [0] + [e["step"] for e in self.events] + [max(self._last_step, *(e["step"] for e in self.events), 0)]
         counts = [self._first_pd] + [e["n_pd_nodes"] for e in self.events]
         held = np.diff(steps)
@@ -356,7 +366,8 @@ class AdaptiveDivision:
                     min_tip_clearance_m=min((e["tip_clearance_m"] for e in self.events if "tip_clearance_m" in e),
                                             default=None),
                     max_opening_gap=max((e["opening_gap"] for e in self.events if e.get("opening_gap") is not None),
-                                        default=None))
+                                        default=None),
+                    stepping_programs=len(self._programs))
 
     def _clearance(self, pd: np.ndarray) -> float:
         """Smallest distance (m) from an open tip to a body node outside the PD region ``pd``."""

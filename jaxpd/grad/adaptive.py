@@ -120,6 +120,7 @@ def _primal(sim: Simulation, model, history0, observable: Callable):
     values = [_value(observable, model, state)]
     for _ in range(sim.n_steps // sim.dump_every):
         for piece in _pieces(sim.dump_every, sim.adapt.switch_every):
+            sim.adapt.stepped(piece, model, state)
             state = simulate(model, state, sim.scheme, sim.dt, n_steps=piece, adjoint=DirectAdjoint()).state
             raise_for(state.result, int(state.failed_step), sim)
             model, state = sim.adapt.switch(model, state)

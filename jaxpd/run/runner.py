@@ -284,6 +284,8 @@ def _loop(sim: Simulation, state: State, writer, dumps: dict, bonds: BondTable |
             chunk = min(sim.dump_every, sim.n_steps - done)
             chunk_start = time.perf_counter()
             for piece in _pieces(chunk, None if sim.adapt is None else sim.adapt.switch_every):
+                if sim.adapt is not None:
+                    sim.adapt.stepped(piece, model, state)
                 solution = simulate(model, state, sim.scheme, sim.dt, n_steps=piece, adjoint=DirectAdjoint())
                 state = solution.state
                 if "krylov_iterations" in solution.stats:
