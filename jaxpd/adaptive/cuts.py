@@ -151,6 +151,14 @@ def plane_design(xy: np.ndarray, node: int, other: np.ndarray, dx: float) -> np.
     return design if len(other) >= 3 and np.linalg.matrix_rank(design) == 3 else None
 
 
+def fit_plane(xy: np.ndarray, values: np.ndarray, node: int, nodes: np.ndarray, dx: float) -> np.ndarray | None:
+    """``(3, 2)`` least-squares plane coefficients (value at ``node``, then the slopes per Δx) of
+    the field ``values`` ``(2, n)`` over the nodes ``nodes``, about ``node``; None when they do not
+    fix a plane (:func:`plane_design`)."""
+    design = plane_design(xy, node, nodes, dx)
+    return None if design is None else np.linalg.lstsq(design, values[:, nodes].T, rcond=None)[0]
+
+
 def jump_dofs(layout: PathLayout, grid: np.ndarray, rows, sides) -> np.ndarray:
     """Enriched dofs ``(len(rows), 2)`` that keep the opening of a field ``grid`` ``(2, ny, nx)``
     across the paths, for the Heaviside ``rows`` given.
@@ -169,13 +177,11 @@ def jump_dofs(layout: PathLayout, grid: np.ndarray, rows, sides) -> np.ndarray:
     for k, r in enumerate(rows):
         node = int(layout.dof_node[r])
         for near in (2, 3, 4):  # the nearest nodes across that fix a plane
-            other = sides.other_side(node, near)
-            design = plane_design(xy, node, other, lat.dx)
-            if design is not None:
+            coef = fit_plane(xy, values, node, sides.other_side(node, near), lat.dx)
+            if coef is not None:
                 break
-        require(design is not None, f"a crack path has too few nodes on one side of it, near node {divmod(node, lat.nx)} "
+        require(coef is not None, f"a crack path has too few nodes on one side of it, near node {divmod(node, lat.nx)} "
                 "(row, column), for its opening: the body is too thin there")
-        coef, *_ = np.linalg.lstsq(design, values[:, other].T, rcond=None)
         jump = (values[:, node] - coef[0]) * sign[k]  # u⁺ − u⁻, the other side's plane at the node
         out[k] = jump / 2
     return out

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxpd.adaptive.cuts import jump_dofs, path_layout, plane_design
+from jaxpd.adaptive.cuts import fit_plane, jump_dofs, path_layout
 from jaxpd.adaptive.model import AdaptiveModel
 from jaxpd.adaptive.region import mark_disc, pack_windows, pd_region
 from jaxpd.adaptive.tracks import CrackTracks
@@ -44,6 +44,7 @@ from jaxpd.pd.bonds import build_family
 from jaxpd.pd.breaking import BreakingRule, HardBreaking
 from jaxpd.pd.force import PDForce
 from jaxpd.solve.state import acceleration
+from jaxpd.xfem.basis import element_nodes
 from jaxpd.xfem.element import q4_stiffness
 from jaxpd.xfem.cut import signed_distance
 from jaxpd.xfem.enrichment import build_enrichment
@@ -184,7 +185,7 @@ class AdaptiveDivision:
         self.events: list[dict] = []
         self._first_pd, self._last_step = int(self.pd.sum()), 0
         self.transfer_rows, self._programs = None, set()
-        self._fresh = (copy.deepcopy(self.wake), copy.deepcopy(self.tracks), self.pd, self.layout, self.model)
+        self._snapshot(self.model)
 
     def stepped(self, n_steps: int, model: AdaptiveModel, state) -> None:
         """Note a chunk of ``n_steps`` steps of ``(model, state)``. The run's compiled stepping
@@ -205,6 +206,10 @@ class AdaptiveDivision:
         and its first model (with the run's load schedule); :meth:`reset` comes back here."""
         self.switch_every = self._switch_every or max(1, dump_every // 4)
         self.model = model
+        self._snapshot(model)
+
+    def _snapshot(self, model: AdaptiveModel) -> None:
+        """Keep the division as it is now, with ``model`` as the first one, for :meth:`reset`."""
         self._fresh = (copy.deepcopy(self.wake), copy.deepcopy(self.tracks), self.pd, self.layout, model)
 
     def reset(self, model: AdaptiveModel | None = None) -> AdaptiveModel:
@@ -390,7 +395,7 @@ class AdaptiveDivision:
         fresh = set(fresh)
         gaps, scale = [], 0.0
         for (j, i), piece in zip(layout.elements.tolist(), layout.element_crack.tolist()):
-            corners = (j * lat.nx + i, j * lat.nx + i + 1, (j + 1) * lat.nx + i + 1, (j + 1) * lat.nx + i)
+            corners = element_nodes(layout, j, i).tolist()
             if not any(layout.heaviside_row[(piece, n)] in fresh for n in corners):
                 continue
             segment = layout.cracks[piece]
@@ -400,15 +405,10 @@ class AdaptiveDivision:
             xfe = sum(w * 2 * enriched[layout.heaviside_row[(piece, n)]] for w, n in zip(weights, corners))
             node = corners[0]
             own, other = sides.sides(node)
-            planes = []
-            for nodes in (own, other):
-                design = plane_design(xy, node, nodes, lat.dx)
-                if design is None:
-                    break
-                coef, *_ = np.linalg.lstsq(design, values[:, nodes].T, rcond=None)
-                planes.append(coef[0] + (mid - xy[node]) / lat.dx @ coef[1:])
-            if len(planes) < 2:
+            coefs = [fit_plane(xy, values, node, nodes, lat.dx) for nodes in (own, other)]
+            if any(coef is None for coef in coefs):
                 continue
+            planes = [coef[0] + (mid - xy[node]) / lat.dx @ coef[1:] for coef in coefs]
             side = np.sign(signed_distance(segment, xy[node])[0])
             pd = (planes[0] - planes[1]) * side  # u⁺ − u⁻ at the midpoint
             gaps.append(np.hypot(*(xfe - pd)))

@@ -38,12 +38,10 @@ def _chunk(model, state, model_t, state_t, scheme, dt, n_steps: int):
 
 @eqx.filter_jit
 def _observe(observable, model, state, model_t, state_t):
+    """``(value, tangent)`` of ``observable``; the tangent is None on a primal run (``model_t`` None)."""
+    if model_t is None:
+        return observable(model, state), None
     return eqx.filter_jvp(observable, (model, state), (model_t, state_t))
-
-
-@eqx.filter_jit
-def _value(observable, model, state):
-    return observable(model, state)
 
 
 @eqx.filter_jit
@@ -82,47 +80,45 @@ def observe_adaptive(sim: Simulation, observable: Callable, parameters: dict, ta
     if rule is not None:
         first, history0 = first.with_breaking_rule(rule, history0)
     if tangents is None:
-        return _primal(sim, sim.adapt.reset(first.with_parameters(**parameters)), history0, observable), None
-    model, model_t = eqx.filter_jvp(lambda p: first.with_parameters(**p), (parameters,),
-                                    ({k: tangents.get(k, jnp.zeros_like(v)) for k, v in parameters.items()},))
-    division = sim.adapt
-    model = division.reset(model)
-    state, state_t = eqx.filter_jvp(lambda m: sim.scheme.init(m, history0), (model,), (model_t,))
-    value, value_t = _observe(observable, model, state, model_t, state_t)
-    values, values_t = [value], [value_t]
+        model, model_t = first.with_parameters(**parameters), None
+    else:
+        model, model_t = eqx.filter_jvp(lambda p: first.with_parameters(**p), (parameters,),
+                                        ({k: tangents.get(k, jnp.zeros_like(v)) for k, v in parameters.items()},))
+    model = sim.adapt.reset(model)
+    if model_t is None:
+        state, state_t = sim.scheme.init(model, history0), None
+    else:
+        state, state_t = eqx.filter_jvp(lambda m: sim.scheme.init(m, history0), (model,), (model_t,))
+    observed = [_observe(observable, model, state, model_t, state_t)]
     for _ in range(sim.n_steps // sim.dump_every):
-        for piece in _pieces(sim.dump_every, division.switch_every):
-            state, state_t = _chunk(model, state, model_t, state_t, sim.scheme, sim.dt, piece)
-            raise_for(state.result, int(state.failed_step), sim)
-            new, moved = division.switch(model, state)
-            if new is model:
-                continue
-            model_t = _inherit(new, model_t)
-            rows = division.transfer_rows
-            u_t = (state_t.u[0], rows(state_t.u[0], state_t.u[1]))
-            v_t = (state_t.v[0], rows(state_t.v[0], state_t.v[1]))
-            (a, bonds), (a_t, bonds_t) = _restart(new, moved.u, state.bonds, state.t, model_t, u_t, state_t.bonds)
-            model, state = new, dataclasses.replace(moved, a=a, bonds=bonds)
-            state_t = dataclasses.replace(state_t, u=u_t, v=v_t, a=a_t, bonds=bonds_t)
-        value, value_t = _observe(observable, model, state, model_t, state_t)
-        values.append(value)
-        values_t.append(value_t)
-    return _stack(values), _stack(values_t)
+        for piece in _pieces(sim.dump_every, sim.adapt.switch_every):
+            model, state, model_t, state_t = _piece(sim, piece, model, state, model_t, state_t)
+        observed.append(_observe(observable, model, state, model_t, state_t))
+    values, values_t = zip(*observed)
+    return _stack(values), (None if tangents is None else _stack(values_t))
 
 
 def _stack(items):
     return jax.tree.map(lambda *a: jnp.stack(a), *items)
 
 
-def _primal(sim: Simulation, model, history0, observable: Callable):
-    """The values of :func:`observe_adaptive` without tangents: the run as :func:`jaxpd.run` steps it."""
-    state = sim.scheme.init(model, history0)
-    values = [_value(observable, model, state)]
-    for _ in range(sim.n_steps // sim.dump_every):
-        for piece in _pieces(sim.dump_every, sim.adapt.switch_every):
-            sim.adapt.stepped(piece, model, state)
-            state = simulate(model, state, sim.scheme, sim.dt, n_steps=piece, adjoint=DirectAdjoint()).state
-            raise_for(state.result, int(state.failed_step), sim)
-            model, state = sim.adapt.switch(model, state)
-        values.append(_value(observable, model, state))
-    return _stack(values)
+def _piece(sim: Simulation, n_steps: int, model, state, model_t, state_t):
+    """``(model, state, model_t, state_t)`` after ``n_steps`` steps and the switch that follows
+    them; ``model_t``, ``state_t`` None on a primal run (stepped as :func:`jaxpd.run` does)."""
+    division = sim.adapt
+    if model_t is None:
+        division.stepped(n_steps, model, state)
+        state = simulate(model, state, sim.scheme, sim.dt, n_steps=n_steps, adjoint=DirectAdjoint()).state
+    else:
+        state, state_t = _chunk(model, state, model_t, state_t, sim.scheme, sim.dt, n_steps)
+    raise_for(state.result, int(state.failed_step), sim)
+    new, moved = division.switch(model, state)
+    if new is model or model_t is None:
+        return new, moved, model_t, state_t
+    model_t = _inherit(new, model_t)
+    rows = division.transfer_rows
+    u_t = (state_t.u[0], rows(state_t.u[0], state_t.u[1]))
+    v_t = (state_t.v[0], rows(state_t.v[0], state_t.v[1]))
+    (a, bonds), (a_t, bonds_t) = _restart(new, moved.u, state.bonds, state.t, model_t, u_t, state_t.bonds)
+    return (new, dataclasses.replace(moved, a=a, bonds=bonds), model_t,
+            dataclasses.replace(state_t, u=u_t, v=v_t, a=a_t, bonds=bonds_t))
