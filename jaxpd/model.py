@@ -105,7 +105,10 @@ class AbstractModel(eqx.Module):
     @abc.abstractmethod
     def internal_force(self, dofs, history):
         """``(force, history)``: the restoring force −K d (N) on every dof block, and the bond
-        history after breaking at ``dofs`` (bonds are broken before the force is summed)."""
+        history after breaking at ``dofs`` (bonds are broken before the force is summed).
+
+        At rest (d = 0) the force is zero and no bond breaks: :func:`~jaxpd.solve.initial_state`
+        relies on it (tested for every model in ``tests/test_contract.py``)."""
 
     @abc.abstractmethod
     def stiffness(self, dofs, history):

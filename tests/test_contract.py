@@ -49,6 +49,24 @@ def test_internal_force_is_the_restoring_force(x64, kind):
     assert energy > 0  # K is positive definite on a free, loaded plate: the force restores
 
 
+@pytest.mark.parametrize("kind, rule", [("pd", None), ("pd", jaxpd.SigmoidBreaking()), ("xfem", None),
+                                        ("coupled", None), ("coupled", jaxpd.SigmoidBreaking())])
+def test_a_plate_at_rest_has_no_force_and_starts_like_the_force_path(x64, kind, rule):
+    """At d = 0 the internal force is zero and no bond breaks (the contract initial_state relies on):
+    the state it builds without the force equals, bit for bit, the one built through the force."""
+    _, model, history = _plate(kind)
+    if rule is not None:
+        model, history = model.with_breaking_rule(rule, history)
+    rest = jaxpd.initial_state(model, history)
+    through_force = jaxpd.initial_state(model, history, jax.tree.map(jnp.zeros_like, model.mass))
+    force, after = model.internal_force(jax.tree.map(jnp.zeros_like, model.mass), history)
+    assert all(not np.asarray(f).any() for f in jax.tree.leaves(force))
+    np.testing.assert_array_equal(np.asarray(after), np.asarray(history))
+    for a, b in zip(jax.tree.leaves(rest), jax.tree.leaves(through_force)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert any(np.asarray(a).any() for a in jax.tree.leaves(rest.a))  # the load accelerates the plate
+
+
 @pytest.mark.parametrize("periodic", [False, True])
 def test_pd_forces_obey_newtons_third_law(x64, periodic):
     """Bond forces come in equal and opposite pairs: they sum to zero for any u, broken bonds or not."""

@@ -44,8 +44,13 @@ def acceleration(model: AbstractModel, u, history, t):
     """``(a, history)`` at time ``t`` (s): M⁻¹(F(t) − K u) on the free dofs (0 on prescribed ones),
     bonds broken at ``u`` first."""
     force, history = model.internal_force(u, history)
+    return _accelerations(model, force, t), history
+
+
+def _accelerations(model: AbstractModel, force, t):
+    """M⁻¹(F(t) + ``force``) on the free dofs, 0 on prescribed ones (m/s²)."""
     return tree_apply(lambda f, load, free, inv: free * (f + load) * inv, force, model.external_force(t), model.free,
-                      model.inverse_mass), history
+                      model.inverse_mass)
 
 
 def impose_velocity(model: AbstractModel, u0, v0, t1, dt):
@@ -75,11 +80,19 @@ def step_outcome(model: AbstractModel, u, v) -> RESULTS:
 def initial_state(model: AbstractModel, history, u0=None) -> State:
     """State at t = 0: ``u0`` (default 0), prescribed velocities, a0 = M⁻¹(F − K u0).
 
+    A plate at rest (``u0`` None) has no internal force and breaks no bond (the model contract,
+    :meth:`~jaxpd.model.AbstractModel.internal_force`), so a0 = M⁻¹F(0) is formed without the
+    force: this program then holds no bond loop, and compiles in a fraction of the time.
+
     A model whose fixed-capacity tables overflowed starts with ``RESULTS.capacity_overflow``.
     """
-    u0 = tree_apply(jnp.zeros_like, model.mass) if u0 is None else tree_apply(lambda x: jnp.asarray(x, model.dtype), u0)
     t0 = jnp.zeros((), model.dtype)
-    a0, history = acceleration(model, u0, history, t0)
+    if u0 is None:
+        u0 = tree_apply(jnp.zeros_like, model.mass)
+        a0 = _accelerations(model, tree_apply(jnp.zeros_like, model.mass), t0)
+    else:
+        u0 = tree_apply(lambda x: jnp.asarray(x, model.dtype), u0)
+        a0, history = acceleration(model, u0, history, t0)
     return State(
         u=u0,
         v=tree_apply(lambda free, vel: (1 - free) * vel, model.free, model.prescribed_velocity(t0)),
