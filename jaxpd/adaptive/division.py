@@ -49,7 +49,7 @@ from jaxpd.xfem.element import q4_stiffness
 from jaxpd.xfem.cut import signed_distance
 from jaxpd.xfem.enrichment import build_enrichment
 from jaxpd.xfem.mass import lumped_mass
-from jaxpd.xfem.stability import critical_time_step
+from jaxpd.xfem.stability import model_critical_dt
 
 
 @dataclasses.dataclass(frozen=True)
@@ -107,6 +107,12 @@ def lattice_stiffness(material: Material, horizon: float, dx: float, partial_vol
     centre[family.halo + 2 * p, family.halo + 2 * p] = 1.0  # the half family of the middle node: its share
     energy = float(force.padded_energy(family.pad(u), alive, owned=jnp.asarray(centre)))
     return energy / lattice.volume / (0.5 * 9.0 / 8.0 * float(material.E) * strain ** 2)
+
+
+@jax.jit
+def _bond_state(force: PDForce, history):
+    """Damage ``(ny, nx)`` and bond weights ``(n_off, ny+2P, nx+2P)`` of the whole lattice."""
+    return force.damage(history), force.weights(history)
 
 
 def _shifted(a: np.ndarray, di: int, dj: int) -> np.ndarray:
@@ -172,7 +178,6 @@ class AdaptiveDivision:
                                                                        material.thickness, True), self.dtype)
         self._mass = jax.jit(lumped_mass)
         self._elements: dict = {}  # Heaviside element stiffness and mass, kept over switches
-        self._bond_state = jax.jit(lambda force, history: (force.damage(history), force.weights(history)))
         self._restart = jax.jit(acceleration)
         history = rule.initial(alive, self.dtype)
         self.history0 = history
@@ -233,7 +238,7 @@ class AdaptiveDivision:
     def _bonds(self, force: PDForce, history):
         """``(damage (ny, nx), sides)`` of the bond ``history``: the damage map and the
         :class:`~jaxpd.adaptive.edges.BondGraph`, with the converted elements' edges as converted."""
-        damage, weights = (np.asarray(to_host(a)) for a in self._bond_state(force, history))
+        damage, weights = (np.asarray(to_host(a)) for a in _bond_state(force, history))
         sides = BondGraph(weights, self.family.offsets, self.family.halo, self.body)
         sides.fix(self.wake.cut)
         return damage, sides
@@ -322,8 +327,7 @@ class AdaptiveDivision:
         pd_dt = self.family.stable_dt(float(self.material.rho) * self.lattice.volume)
         rng = np.random.default_rng(0)
         x0 = tuple(jnp.asarray(rng.standard_normal(m.shape), self.dtype) for m in model.mass)
-        power = float(jax.jit(lambda x, mdl: critical_time_step(lambda d: mdl.stiffness(d, history), mdl.mass, x,
-                                                                 200))(x0, model))
+        power = float(model_critical_dt(model, history, x0, 200))
         return min(pd_dt, 0.95 * power)
 
     # -- switching ------------------------------------------------------------------------------

@@ -41,7 +41,7 @@ from jaxpd.xfem.enrichment import Enrichment, build_enrichment
 from jaxpd.xfem.enrichment import stiffness_action as xfe_stiffness
 from jaxpd.xfem.mass import lumped_mass
 from jaxpd.xfem.model import AbstractLumpedModel, cut_elements
-from jaxpd.xfem.stability import critical_time_step
+from jaxpd.xfem.stability import model_critical_dt
 
 
 def _cut(grid: jnp.ndarray, window: tuple[int, int, int, int]) -> jnp.ndarray:
@@ -333,6 +333,5 @@ def build_coupled_model(
     pd_dt = family.stable_dt(float(material.rho) * lattice.volume)
     rng = np.random.default_rng(0)  # a random start holds the highest mode (host numbers: nothing to compile)
     x0 = blocks(rng.standard_normal(shape), jnp.asarray(rng.standard_normal(zeros_a.shape), dtype))
-    power_dt = float(jax.jit(lambda x, mdl: critical_time_step(lambda d: mdl.stiffness(d, history), mdl.mass, x,
-                                                                power_iterations))(x0, model))
+    power_dt = float(model_critical_dt(model, history, x0, power_iterations))
     return dataclasses.replace(model, critical_dt=np.asarray(min(pd_dt, 0.95 * power_dt))), history

@@ -21,7 +21,7 @@ from jaxpd.xfem.cut import classify
 from jaxpd.xfem.element import q4_stiffness
 from jaxpd.xfem.enrichment import Enrichment, build_enrichment, stiffness_action
 from jaxpd.xfem.mass import lumped_mass
-from jaxpd.xfem.stability import critical_time_step
+from jaxpd.xfem.stability import model_critical_dt
 
 
 class AbstractLumpedModel(AbstractModel):
@@ -159,11 +159,6 @@ def build_xfem_model(
     zeros_a = jnp.zeros((enrichment.capacity, 2), dtype)
     key_u, key_a = jax.random.split(jax.random.PRNGKey(0))
     x0 = (jax.random.normal(key_u, shape, dtype), jax.random.normal(key_a, zeros_a.shape, dtype))
-
-    def stiffness(d):
-        return stiffness_action(d[0], d[1], k_e, enrichment)
-
-    dt_crit = float(jax.jit(lambda x: critical_time_step(stiffness, mass, x, power_iterations))(x0))
     model = XFEMModel(
         material=material,
         element_stiffness=k_e,
@@ -172,6 +167,7 @@ def build_xfem_model(
         load=(jnp.asarray(np.zeros(shape) if load is None else load, dtype), zeros_a),
         free=(jnp.asarray(~np.asarray(mask, bool), dtype), jnp.ones_like(zeros_a)),
         velocity=(jnp.asarray(np.where(mask, vel, 0.0), dtype), zeros_a),
-        critical_dt=np.asarray(dt_crit, float),
+        critical_dt=np.asarray(0.0),
     )
-    return model, None
+    dt_crit = float(model_critical_dt(model, None, x0, power_iterations))
+    return eqx.tree_at(lambda m: m.critical_dt, model, np.asarray(dt_crit, float)), None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Callable
 
 import jax
@@ -50,3 +51,14 @@ def max_eigenvalue(apply_k: Callable, mass, x0, n_iter: int = 2000) -> jnp.ndarr
 def critical_time_step(apply_k: Callable, mass, x0, n_iter: int = 2000) -> jnp.ndarray:
     """Central-difference stability limit Δt_crit = 2 / sqrt(λ_max(M⁻¹ K)) (s); see :func:`max_eigenvalue`."""
     return 2 / jnp.sqrt(max_eigenvalue(apply_k, mass, x0, n_iter))
+
+
+@partial(jax.jit, static_argnames="n_iter")
+def model_critical_dt(model, history, x0, n_iter: int) -> jnp.ndarray:
+    """:func:`critical_time_step` of a model's stiffness action (``model.stiffness(d, history)``,
+    bonds held as in ``history``) and lumped ``model.mass`` (s), from the start ``x0`` (a dof pytree).
+
+    One jitted function at module level, with the model and the history as arguments: a
+    rebuilt model of the same shapes (a sweep's members, a notebook's rebuild) reuses the
+    compiled power iteration instead of compiling it again."""
+    return critical_time_step(lambda d: model.stiffness(d, history), model.mass, x0, n_iter)
