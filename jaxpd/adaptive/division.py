@@ -267,7 +267,8 @@ class AdaptiveDivision:
         return pd, converted, sides
 
     def _windows(self, pd: np.ndarray):
-        """``(origins (K, 2), family, breakable (K, n_off, Hw+2P, Ww+2P), rows (K, Hw, Ww))`` host arrays."""
+        """``(origins (K, 2), family, breakable (K, n_off, Hw+2P, Ww+2P), rows (K, Hw, Ww), n_active)``
+        host arrays; the windows that hold PD nodes come first, ``n_active`` of them."""
         b = self.family
         p = b.halo
         hw, ww = self.window_shape
@@ -290,7 +291,7 @@ class AdaptiveDivision:
                        & (own_ext | _shifted(own_ext, di, dj)))
                 family[w, n] = fam
                 breakable[w, n] = fam & self._breakable[n, r0:r0 + hw + 2 * p, c0:c0 + ww + 2 * p]
-        return origins, family, breakable, rows
+        return origins, family, breakable, rows, len(placed)
 
     def _assemble(self, pd: np.ndarray, critical_dt):
         """``(model, layout)`` for the PD nodes ``pd`` ``(ny, nx)`` and the converted wake."""
@@ -308,7 +309,7 @@ class AdaptiveDivision:
         xfe_rows = jnp.asarray(xfe_nodes, self.dtype)
         m_u, m_a = self._mass(self.material, lat.dx, enrichment, xfe_rows)
         grid_mass = np.where(xfe_nodes, np.asarray(m_u), float(self.material.rho) * lat.volume)
-        origins, family, breakable, rows = self._windows(pd)
+        origins, family, breakable, rows, n_active = self._windows(pd)
         coupling = elements & element_corners(pd).any(axis=0)
         kinds = region_kinds(pd, xfe_nodes, coupling, bonded_to(xfe_nodes, self.family.offsets))
         mass = (jnp.asarray(np.broadcast_to(grid_mass, (2,) + lat.shape), self.dtype),
@@ -316,7 +317,8 @@ class AdaptiveDivision:
         schedule = getattr(getattr(self, "model", None), "schedule", None)
         model = AdaptiveModel(
             material=self.material, bonds=self.family, s_c=self.s_c, horizon=jnp.asarray(self.horizon, self.dtype),
-            window_shape=self.window_shape, origins=jnp.asarray(origins), window_family=jnp.asarray(family),
+            window_shape=self.window_shape, origins=jnp.asarray(origins), n_active=jnp.asarray(n_active, jnp.int32),
+            window_family=jnp.asarray(family),
             window_breakable=jnp.asarray(breakable), window_rows=jnp.asarray(rows, self.dtype), xfe_rows=xfe_rows,
             element_stiffness=self.k_e, enrichment=enrichment, kinds=jnp.asarray(kinds), mass=mass, load=self.load,
             free=self.free, velocity=self.velocity, critical_dt=critical_dt, rule=self.rule, schedule=schedule)

@@ -44,7 +44,8 @@ class AdaptiveModel(AbstractLumpedModel):
       and ``breakable`` cover every node: damage and broken counts are taken over it).
     - ``s_c``, ``horizon`` (m), ``rule``: as :class:`~jaxpd.pd.PDForce`.
     - ``window_shape``: static ``(Hw, Ww)`` nodes of every window; ``origins`` ``(K, 2)`` int32, the
-      lattice row and column of each window's first node.
+      lattice row and column of each window's first node; ``n_active`` () int32: the windows that
+      hold PD nodes, which come first (the others are not visited).
     - ``window_family``, ``window_breakable``: ``(K, n_off, Hw+2P, Ww+2P)`` bool, the bonds each
       window evaluates; ``window_rows``: ``(K, Hw, Ww)`` 0/1, its own PD nodes.
     - ``xfe_rows``: ``(ny, nx)`` 0/1, the XFE nodes (standard rows kept); ``element_stiffness``
@@ -60,6 +61,7 @@ class AdaptiveModel(AbstractLumpedModel):
     horizon: jnp.ndarray
     window_shape: tuple[int, int] = eqx.field(static=True)
     origins: jnp.ndarray
+    n_active: jnp.ndarray
     window_family: jnp.ndarray
     window_breakable: jnp.ndarray
     window_rows: jnp.ndarray
@@ -96,9 +98,12 @@ class AdaptiveModel(AbstractLumpedModel):
         """``(force (2, ny, nx) (N), history (n_off, ny+2P, nx+2P))``: the bond forces of every
         window added to zeros, and the history after breaking (``update``) or as it was.
 
-        The windows are visited one after another by a ``lax.fori_loop`` (one window body to
-        compile, whatever K). A window holding no PD node (the region needs fewer than K) is
-        skipped by a ``lax.cond``. The cond's operands are the window's own slices (displacement,
+        The first ``n_active`` windows, those holding PD nodes, are visited one after another by a
+        ``lax.fori_loop`` (one window body to compile, whatever K; its trip count is data, so the
+        program does not change when the region needs fewer windows, and the empty ones cost
+        nothing). Each visit runs in a ``lax.cond`` on the window holding a PD node, which
+        always holds for a visited window: the cond keeps the window's bond loop a computation
+        of its own. The cond's operands are the window's own slices (displacement,
         history, family, breakable, rows), cut out before it and written back after it: as
         buffers of their own they keep the bond loop as fast as a static window's (a slice at a
         traced index fused into every offset's arithmetic made it about 4x slower), and XLA
@@ -129,7 +134,7 @@ class AdaptiveModel(AbstractLumpedModel):
             total = jax.lax.dynamic_update_slice(total, jax.lax.dynamic_slice(total, at, (2, hw, ww)) + f_w, at)
             return total, history
 
-        return jax.lax.fori_loop(0, self.n_windows, visit, (jnp.zeros_like(u), history))
+        return jax.lax.fori_loop(0, self.n_active, visit, (jnp.zeros_like(u), history))
 
     def _xfe(self, dofs):
         return stiffness_action(dofs[0], dofs[1], self.element_stiffness, self.enrichment, self.xfe_rows)
