@@ -66,8 +66,8 @@ def _ratios(sim, snapshots):
 
 @pytest.mark.slow
 def test_gradient_memory_ratios():
-    """Forward mode ≤ 3× the plain run; reverse mode with 8 binomial snapshots ≤ 4× (3.6× here
-    and for the full 1600-step case 1 run of scripts/bench_gradients.py)."""
+    """Forward mode ≤ 3× the plain run; reverse mode with 8 binomial snapshots ≤ 4× (2.3× / 3.83×
+    here, 2.5× / 3.84× for the full 1600-step case 1 run of scripts/bench_gradients.py)."""
     sim = jaxpd.crack_speed(1, horizon=2e-3, t_end=8e-6, dump_interval=2e-6)  # 320 steps, 6 offsets
     forward, reverse = _ratios(sim, snapshots=8)
     assert forward <= 3.0

@@ -78,10 +78,11 @@ def observe_run_reverse(model, history0, dt, n_dumps: int, steps_per_dump: int, 
                         snapshots: int, scheme: AbstractScheme = CentralDifference()) -> jnp.ndarray:
     """:func:`observe_run` from ``scheme.init(model, history0)``, for reverse mode (``jax.grad``,
     ``jax.vjp``; ``jax.jvp`` is not supported) with binomial checkpointing
-    (:class:`~jaxpd.solve.BinomialCheckpointAdjoint` with ``snapshots`` stored states).
+    (:class:`~jaxpd.solve.BinomialCheckpointAdjoint` with ``snapshots`` states, the initial one
+    rebuilt from the inputs rather than stored).
 
     The initial state and its observable are built and reversed inside the adjoint's loop
-    (:class:`~jaxpd.solve.Initial`), so no residual outlives a step: memory ≈ ``snapshots``
+    (:class:`~jaxpd.solve.Initial`), so no residual outlives a step: memory ≈ ``snapshots − 1``
     states plus one step's reverse pass.
     """
     _require_static(model)

@@ -123,8 +123,10 @@ class BinomialCheckpointAdjoint(AbstractAdjoint):
     """Binomial checkpointing with ``snapshots`` stored states (≥ 1), for reverse mode
     (``jax.grad``, ``jax.vjp``; ``jax.jvp`` is not supported), following :func:`revolve_schedule`.
 
-    The forward pass keeps ``snapshots`` states; the backward pass reruns steps from them, so
-    memory ≈ ``snapshots`` states plus one step's reverse pass. 8 snapshots reverse 1600 steps at
+    The forward pass keeps ``snapshots`` states, the first of them the initial state, which is
+    not stored but built again from the inputs when the backward pass returns to it (an
+    ``initial_state``, no step); the backward pass reruns steps from them, so memory ≈
+    ``snapshots − 1`` states plus one step's reverse pass. 8 snapshots reverse 1600 steps at
     ≤ 6 runs of each step. The initial state (built there from an :class:`Initial`) and its saved
     value are reversed inside the same loop, so no residual outlives a step. Per-step stats are
     not kept (``stats`` is empty).
@@ -140,8 +142,9 @@ class BinomialCheckpointAdjoint(AbstractAdjoint):
         return state, saved, {}
 
 
-#: Kinds of the backward-pass actions of :func:`revolve_schedule` (``START``: the initial state's adjoint).
-ADVANCE, STORE, RESTORE, ADJOINT, START = range(5)
+#: Kinds of the backward-pass actions of :func:`revolve_schedule` (``START``: the initial state's
+#: adjoint; ``RESTART``: ``RESTORE`` of slot 0, the initial state built again from the inputs).
+ADVANCE, STORE, RESTORE, ADJOINT, START, RESTART = range(6)
 
 
 def _sweeps(n: int, free: int) -> int:
@@ -218,17 +221,18 @@ def _revolve_run(inputs, step, init, save_every, saving, schedule):
 
 def _revolve_forward(inputs, step, init, save_every, saving, schedule):
     """``(state, saved, slots)``: the final state, the saved values and the states kept in ``slots``
-    (stacked, ``(snapshots, ...)``; slot 0 holds the initial state)."""
+    (stacked, ``(max(snapshots − 1, 1), ...)``: row k − 1 holds slot k; slot 0, the initial state,
+    is not stored)."""
     args, start = inputs
     save, save_t0 = saving
     state = _begin(init, args, start)
     first = save(args, state) if save is not None and save_t0 else None
     stores = revolve_schedule(*schedule)[0].reshape(-1, save_every)
-    slots = jax.tree.map(lambda x: jnp.zeros((schedule[1],) + x.shape, x.dtype), state)
+    slots = jax.tree.map(lambda x: jnp.zeros((max(schedule[1] - 1, 1),) + x.shape, x.dtype), state)
 
     def one(carry, slot):
         s, slots = carry
-        slots = jax.lax.cond(slot >= 0, lambda: _put(slots, slot, s), lambda: slots)
+        slots = jax.lax.cond(slot >= 1, lambda: _put(slots, slot - 1, s), lambda: slots)
         return (step(args, s, 0)[0], slots), None
 
     def chunk(carry, slot_row):
@@ -316,21 +320,25 @@ def _revolve_bwd(slots, ct_out, perturbed, inputs, step, init, save_every, savin
             ct_s = g_h
         return s, ct_s, jax.tree.map(jnp.add, ct_m, g_m)
 
-    branches = [  # indexed by ADVANCE, STORE, RESTORE, ADJOINT, START; slots stay out of them (no copies)
+    branches = [  # indexed by ADVANCE, STORE, RESTORE, ADJOINT, START, RESTART; slots stay out of them (no copies)
         lambda i, s, ct_s, ct_m: (step(args, s, 0)[0], ct_s, ct_m),
         lambda i, *c: c,
         lambda i, *c: c,
         adjoint,
         begin,
+        lambda i, s, ct_s, ct_m: (_begin(init, args, start), ct_s, ct_m),
     ]
-    actions = jnp.asarray(np.concatenate([revolve_schedule(*schedule)[1], [[START, 0]]]), jnp.int32)
+    actions = np.concatenate([revolve_schedule(*schedule)[1], [[START, 0]]])
+    actions[(actions[:, 0] == RESTORE) & (actions[:, 1] == 0), 0] = RESTART
+    actions = jnp.asarray(actions, jnp.int32)
 
     def act(k, carry):
         s, slots, ct_s, ct_m = carry
         kind, arg = actions[k, 0], actions[k, 1]
-        kept = _take(slots, arg)
+        row = jnp.maximum(arg - 1, 0)  # slot arg's row (STORE and RESTORE name slots ≥ 1; others: any row)
+        kept = _take(slots, row)
         s = jax.tree.map(lambda x, y: jnp.where(kind == RESTORE, y, x), s, kept)
-        slots = _put(slots, arg, jax.tree.map(lambda x, y: jnp.where(kind == STORE, x, y), s, kept))
+        slots = _put(slots, row, jax.tree.map(lambda x, y: jnp.where(kind == STORE, x, y), s, kept))
         s, ct_s, ct_m = jax.lax.switch(kind, branches, arg, s, ct_s, ct_m)
         return s, slots, ct_s, ct_m
 
