@@ -77,10 +77,6 @@ class AdaptiveModel(AbstractLumpedModel):
     rule: BreakingRule = HardBreaking()
     schedule: Schedule | None = None
 
-    @property
-    def n_windows(self) -> int:
-        return self.origins.shape[0]
-
     def _full_force(self) -> PDForce:
         """The PD force over the whole lattice (for damage, counts and the bond table; never stepped)."""
         return PDForce(bonds=self.bonds, s_c=self.s_c, horizon=self.horizon,

@@ -342,9 +342,9 @@ def _revolve_bwd(slots, ct_out, perturbed, inputs, step, init, save_every, savin
         s, ct_s, ct_m = jax.lax.switch(kind, branches, arg, s, ct_s, ct_m)
         return s, slots, ct_s, ct_m
 
-    state0 = _take(slots, 0)
+    placeholder = _take(slots, 0)  # any state of the right shapes: the first action restores or restarts
     ct_m0 = jax.tree.map(jnp.zeros_like, m_diff)
-    _, _, ct_s, ct_m = jax.lax.fori_loop(0, actions.shape[0], act, (state0, slots, _floats(ct_final), ct_m0))
+    _, _, ct_s, ct_m = jax.lax.fori_loop(0, actions.shape[0], act, (placeholder, slots, _floats(ct_final), ct_m0))
     if not isinstance(start, Initial):
         return ct_m, ct_s
     h_floats = _floats(start)
