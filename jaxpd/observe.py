@@ -57,6 +57,14 @@ def crack_nodes(damage: np.ndarray, lattice: Lattice, crack: Segment, *,
     return _crack_set(np.asarray(damage), lattice, crack, threshold)[0]
 
 
+def _box(rows: np.ndarray, columns: np.ndarray) -> tuple[slice, slice]:
+    """The smallest box holding the True ``rows`` ``(ny,)`` and ``columns`` ``(nx,)`` (empty if none)."""
+    (r,), (c,) = np.nonzero(rows), np.nonzero(columns)
+    if not len(r) or not len(c):
+        return slice(0, 0), slice(0, 0)
+    return slice(r[0], r[-1] + 1), slice(c[0], c[-1] + 1)
+
+
 def _farthest(points_mask, dist, x, y):
     """The node of ``points_mask`` farthest from the seed; ties go to the highest, then leftmost."""
     idx = np.flatnonzero(points_mask.ravel())
@@ -84,16 +92,19 @@ def crack_state(
     if not cset.any():
         return CrackState(tips=np.asarray([crack.end], float), branch_point=None)
     reach = dist[cset].max()
+    farthest = np.where(cset, dist, -np.inf)
+    row_reach, column_reach = farthest.max(axis=1), farthest.max(axis=0)
     for r in np.arange(0.0, reach - min_branch_length + lattice.dx, lattice.dx):
-        outer = cset & (dist >= r)
+        box = _box(row_reach >= r, column_reach >= r)  # the nodes beyond r, labelled in their box only
+        outer = cset[box] & (dist[box] >= r)
         labels, n = ndimage.label(outer, structure=_EIGHT)
         if n < 2:
             continue
         ids = np.arange(1, n + 1)
-        lengths = ndimage.maximum(dist, labels, ids) - r
+        lengths = ndimage.maximum(dist[box], labels, ids) - r
         branches = ids[np.asarray(lengths) >= min_branch_length]
         if len(branches) >= 2:
-            tips = np.array([_farthest(labels == b, dist, x, y) for b in branches])
+            tips = np.array([_farthest(labels == b, dist[box], x[box], y[box]) for b in branches])
             ring = cset & (np.abs(dist - r) <= 0.75 * lattice.dx)
             point = np.array([x[ring].mean(), y[ring].mean()])
             return CrackState(tips=tips[np.argsort(-tips[:, 1])], branch_point=point)

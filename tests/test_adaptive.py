@@ -9,9 +9,9 @@ import pytest
 import jaxpd
 from jaxpd import plot
 from jaxpd.adaptive.cuts import NODE_CLEARANCE, jump_dofs, path_layout, rasterise
-from jaxpd.adaptive.division import AdaptiveOptions
+from jaxpd.adaptive.division import AdaptiveOptions, _nearest
 from jaxpd.adaptive.edges import BondGraph
-from jaxpd.adaptive.region import pack_windows
+from jaxpd.adaptive.region import dilated, disc, pack_windows
 from jaxpd.adaptive.tracks import _centred
 from jaxpd.adaptive.verify import switch_consistency
 from jaxpd.adaptive.wake import Wake
@@ -81,6 +81,56 @@ def _cracked(crack: Segment, nx=20, ny=12, loosen_row=None):
         n = family.offsets.index((0, 1))
         weights[n, family.halo + loosen_row - 1, family.halo:family.halo + nx] = 0.0
     return lattice, BondGraph(weights, family.offsets, family.halo, np.ones(lattice.shape, bool))
+
+
+def test_bond_graph_cuts_the_edges_its_definition_cuts():
+    """Every edge is cut exactly when its bond is broken and its ends share fewer intact partners
+    than half the smaller of their intact families (class docstring), counted here node by node;
+    on a crack with a loosened strip and random broken bonds besides."""
+    lattice, sides = _cracked(Segment((0.0, 5.3), (20.0, 7.8)), loosen_row=9)
+    family, alive = build_family(lattice, 3.0, micromodulus(duran50(), 3.0), cracks=(Segment((0.0, 5.3), (20.0, 7.8)),),
+                                 dtype=jnp.float32)
+    weights = np.asarray(alive, float) * np.asarray(family.family)
+    weights[family.offsets.index((0, 1)), family.halo + 8, family.halo:family.halo + 20] = 0.0
+    weights *= np.random.default_rng(3).random(weights.shape) > 0.15
+    sides = BondGraph(weights, family.offsets, family.halo, np.ones(lattice.shape, bool))
+    p, (ny, nx) = family.halo, lattice.shape
+
+    def partners(j, i):
+        out = set()
+        for n, (di, dj) in enumerate(family.offsets):
+            if weights[n, p + j, p + i] >= 0.5:
+                out.add((j + dj, i + di))
+            if weights[n, p + j - dj, p + i - di] >= 0.5:
+                out.add((j - dj, i - di))
+        return out
+
+    for kind, (ei, ej) in enumerate(((1, 0), (0, 1))):
+        n = family.offsets.index((ei, ej))
+        for j in range(ny - ej):
+            for i in range(nx - ei):
+                a, b = partners(j, i), partners(j + ej, i + ei)
+                expected = weights[n, p + j, p + i] < 0.5 and len(a & b) < 0.5 * min(len(a), len(b))
+                assert sides.cut[kind][j, i] == expected, (kind, j, i)
+    assert sides.cut[0].any() and sides.cut[1].any()
+
+
+def test_region_helpers_match_their_plain_definitions():
+    """The cropped dilation is scipy's on the whole lattice, and the nearest-node search the
+    brute-force minimum, for random masks."""
+    from scipy import ndimage
+
+    rng = np.random.default_rng(0)
+    lattice = Lattice(nx=37, ny=23, dx=0.5e-3, thickness=1.0)
+    x, y = lattice.coordinates()
+    for density in (0.0, 0.002, 0.05, 0.6):
+        mask = rng.random(lattice.shape) < density
+        for structure in (np.ones((5, 5), bool), disc(3.2), disc(0.4)):
+            assert np.array_equal(dilated(mask, structure), ndimage.binary_dilation(mask, structure=structure))
+        if mask.any():
+            for point in rng.uniform(-2e-3, 20e-3, (5, 2)):
+                brute = np.min(np.hypot(x[mask] - point[0], y[mask] - point[1]))
+                assert _nearest(lattice, mask, point, 1e-3) == brute
 
 
 def test_jump_dofs_keep_a_linear_field_with_a_jump():

@@ -115,13 +115,27 @@ def _bond_state(force: PDForce, history):
     return force.damage(history), force.weights(history)
 
 
-def _shifted(a: np.ndarray, di: int, dj: int) -> np.ndarray:
-    """``out[J, I] = a[J + dj, I + di]``, False outside ``a``."""
-    out = np.zeros_like(a)
+def _shifted(a: np.ndarray, offsets, reach: int) -> np.ndarray:
+    """``(n_off, *a.shape)``: ``out[n, J, I] = a[J + dj, I + di]`` for each offset ``(di, dj)``
+    (at most ``reach`` nodes each way), False outside ``a``."""
     ny, nx = a.shape
-    out[max(0, -dj):ny - max(0, dj), max(0, -di):nx - max(0, di)] = a[max(0, dj):ny + min(0, dj),
-                                                                        max(0, di):nx + min(0, di)]
-    return out
+    padded = np.pad(a, reach)
+    return np.stack([padded[reach + dj:reach + dj + ny, reach + di:reach + di + nx] for di, dj in offsets])
+
+
+def _nearest(lattice: Lattice, nodes: np.ndarray, point: np.ndarray, guess: float) -> float:
+    """Distance (m) from ``point`` ``(2,)`` (m) to the nearest of the ``nodes`` ``(ny, nx)`` (at
+    least one True), looked for in squares around the point from half-width ``guess`` (m) up,
+    doubled until the nearest node found lies within the square's inscribed circle."""
+    x, y = lattice.coordinates()
+    reach = guess
+    while True:
+        near = nodes & (np.abs(x - point[0]) <= reach) & (np.abs(y - point[1]) <= reach)
+        if near.any():
+            distance = float(np.min(np.hypot(x[near] - point[0], y[near] - point[1])))
+            if distance <= reach:
+                return distance
+        reach *= 2
 
 
 class AdaptiveDivision:
@@ -282,15 +296,14 @@ class AdaptiveDivision:
         rows = np.zeros((k, hw, ww))
         inside = np.zeros((hw + 2 * p, ww + 2 * p), bool)
         inside[p:p + hw, p:p + ww] = True
+        both_inside = inside & _shifted(inside, b.offsets, p)  # (n_off, Hw+2P, Ww+2P): the bonds a window holds
         for w, ((r0, c0), own) in enumerate(placed):
             origins[w] = (r0, c0)
             own_ext = np.pad(own, p)[r0:r0 + hw + 2 * p, c0:c0 + ww + 2 * p]
             rows[w] = own[r0:r0 + hw, c0:c0 + ww]
-            for n, (di, dj) in enumerate(b.offsets):
-                fam = (self._family[n, r0:r0 + hw + 2 * p, c0:c0 + ww + 2 * p] & inside & _shifted(inside, di, dj)
-                       & (own_ext | _shifted(own_ext, di, dj)))
-                family[w, n] = fam
-                breakable[w, n] = fam & self._breakable[n, r0:r0 + hw + 2 * p, c0:c0 + ww + 2 * p]
+            box = (slice(None), slice(r0, r0 + hw + 2 * p), slice(c0, c0 + ww + 2 * p))
+            family[w] = self._family[box] & both_inside & (own_ext | _shifted(own_ext, b.offsets, p))
+            breakable[w] = family[w] & self._breakable[box]
         return origins, family, breakable, rows, len(placed)
 
     def _assemble(self, pd: np.ndarray, critical_dt):
@@ -382,11 +395,11 @@ class AdaptiveDivision:
 
     def _clearance(self, pd: np.ndarray) -> float:
         """Smallest distance (m) from an open tip to a body node outside the PD region ``pd``."""
-        outside = self.lattice.points()[(self.body & ~pd).ravel()]
+        outside = self.body & ~pd
         tips = self.tracks.tips
-        if not len(tips) or not len(outside):
+        if not len(tips) or not outside.any():
             return float("inf")
-        return float(min(np.min(np.hypot(*(outside - tip).T)) for tip in tips))
+        return float(min(_nearest(self.lattice, outside, tip, self.margin) for tip in tips))
 
     def _opening_gap(self, layout, grid: np.ndarray, enriched: np.ndarray, sides, fresh) -> float | None:
         """How well the pieces that just became XFE keep the crack's opening: the largest
@@ -437,12 +450,13 @@ class AdaptiveDivision:
         keys = list(zip(layout.dof_crack.tolist(), layout.dof_node.tolist()))
         fresh = [r for r, key in enumerate(keys) if key not in old_rows]
         carried = [(r, *old_rows[key]) for r, key in enumerate(keys) if key in old_rows]
+        to_row, from_row, signs = (np.array([c[k] for c in carried], dtype).reshape(-1)
+                                   for k, dtype in ((0, int), (1, int), (2, float)))
 
         def enriched(grid, table):
             grid, table = to_host(grid), to_host(table)
             out = np.zeros((self.dof_capacity, 2))
-            for r, o, sign in carried:
-                out[r] = sign * table[o]
+            out[to_row] = signs[:, None] * table[from_row]
             if fresh:
                 out[fresh] = jump_dofs(layout, grid, fresh, sides)
             return jnp.asarray(out, self.dtype)

@@ -26,6 +26,17 @@ def broken_edges(weights: np.ndarray, offsets, halo: int, body: np.ndarray) -> t
     return across, up
 
 
+def _intact_at(weights: np.ndarray, offsets, halo: int, j: np.ndarray, i: np.ndarray) -> np.ndarray:
+    """``(len(j), 2 n_off)`` bool: whether the bond from node (j, i) to node + d is intact, for d
+    the ``offsets`` and then their opposites (each bond is stored at its owner, node − d for the
+    opposites), from the bond ``weights`` ``(n_off, ny+2P, nx+2P)``."""
+    d = np.asarray(offsets, int).reshape(-1, 2)
+    n = np.arange(len(d))[:, None]
+    rows, cols = halo + np.asarray(j)[None], halo + np.asarray(i)[None]
+    own, partner = weights[n, rows, cols], weights[n, rows - d[:, 1:], cols - d[:, :1]]
+    return np.concatenate([own, partner]).T >= 0.5
+
+
 def element_breaks(across: np.ndarray, up: np.ndarray) -> np.ndarray:
     """``(ny - 1, nx - 1, 4)`` bool: which of each element's edges (bottom, right, top, left) is broken."""
     return np.stack([across[:-1], up[:, 1:], across[1:], up[:, :-1]], axis=-1)
@@ -64,21 +75,20 @@ class BondGraph:
     def __init__(self, weights: np.ndarray, offsets, halo: int, body: np.ndarray):
         self.body = np.asarray(body, bool)
         ny, nx = self.body.shape
-        p = halo
-        intact = {}  # offset (di, dj) -> (ny, nx): the bond from each node to node + offset is intact
-        for n, (di, dj) in enumerate(offsets):
-            ext = np.asarray(weights[n]) >= 0.5
-            intact[(di, dj)] = ext[p:p + ny, p:p + nx]
-            intact[(-di, -dj)] = ext[p - dj:p - dj + ny, p - di:p - di + nx]
-        count = sum(a.astype(int) for a in intact.values())
-        across, up = broken_edges(weights, offsets, halo, self.body)
+        directions = list(offsets) + [(-di, -dj) for di, dj in offsets]
+        column = {d: k for k, d in enumerate(directions)}
         self.cut = []
-        for (ei, ej), broken in (((1, 0), across), ((0, 1), up)):
-            first = (slice(0, ny - ej), slice(0, nx - ei))
-            second = (slice(ej, ny), slice(ei, nx))
-            common = sum((a[first] & intact[(di - ei, dj - ej)][second]).astype(int)
-                         for (di, dj), a in intact.items() if (di - ei, dj - ej) in intact)
-            self.cut.append(broken & (common < 0.5 * np.minimum(count[first], count[second])))
+        for (ei, ej), broken in zip(((1, 0), (0, 1)), broken_edges(weights, offsets, halo, self.body)):
+            j, i = np.nonzero(broken)  # only a broken bond can be a cut edge: the rest is counted there
+            first, second = (_intact_at(weights, offsets, halo, j + dj, i + di) for dj, di in ((0, 0), (ej, ei)))
+            # partners shared by the edge's two ends: first + d = second + (d - e)
+            pairs = [(k, column[(di - ei, dj - ej)]) for k, (di, dj) in enumerate(directions)
+                     if (di - ei, dj - ej) in column]
+            mine, theirs = (np.array([pair[m] for pair in pairs], int) for m in (0, 1))
+            common = (first[:, mine] & second[:, theirs]).sum(axis=1)
+            cut = np.zeros_like(broken)
+            cut[j, i] = common < 0.5 * np.minimum(first.sum(axis=1), second.sum(axis=1))
+            self.cut.append(cut)
         self._block()
 
     def _block(self) -> None:

@@ -53,11 +53,25 @@ def pd_region(lattice: Lattice, body: np.ndarray, tracks, damage: np.ndarray, co
         mark_disc(pd, lattice, tip, margin)
     for point in tracks.junctions:
         mark_disc(pd, lattice, point, junction_radius)
-    explained = ndimage.binary_dilation(converted, structure=np.ones((5, 5), bool))
+    explained = dilated(converted, np.ones((5, 5), bool))
     loose = hold | ((np.asarray(damage) >= TIP_THRESHOLD) & ~explained)
     if loose.any():
-        pd |= ndimage.binary_dilation(loose, structure=disc(tube / lattice.dx))
+        pd |= dilated(loose, disc(tube / lattice.dx))
     return pd & body
+
+
+def dilated(mask: np.ndarray, structure: np.ndarray) -> np.ndarray:
+    """``ndimage.binary_dilation(mask, structure)`` for a centred, odd-sized ``structure``,
+    computed on the box of ``mask``'s nodes grown by the structure's reach only (the same array:
+    nothing farther from a True node can be set)."""
+    rows, cols = np.nonzero(mask)
+    out = np.zeros(mask.shape, bool)
+    if len(rows):
+        kr, kc = structure.shape[0] // 2, structure.shape[1] // 2
+        r0, r1 = max(rows.min() - kr, 0), min(rows.max() + kr + 1, mask.shape[0])
+        c0, c1 = max(cols.min() - kc, 0), min(cols.max() + kc + 1, mask.shape[1])
+        out[r0:r1, c0:c1] = ndimage.binary_dilation(mask[r0:r1, c0:c1], structure=structure)
+    return out
 
 
 def _box(mask: np.ndarray, grow: int) -> tuple[int, int, int, int]:

@@ -14,7 +14,7 @@ import numpy as np
 
 from jaxpd.xfem.cut import EnrichmentLayout, CrackTip, clip_segment, signed_distance
 from jaxpd.xfem.element import shape_functions
-from jaxpd.xfem.quadrature import clip_half_plane, fan, insert_on_boundary, rule_on_triangles
+from jaxpd.xfem.quadrature import clip_half_plane, fan, gauss_legendre, insert_on_boundary, rule_on_triangles
 
 #: Enriched scalar functions per element in the Heaviside and the tip block.
 HEAVISIDE_WIDTH, TIP_WIDTH = 4, 20
@@ -113,7 +113,7 @@ def element_rule(layout: EnrichmentLayout, j: int, i: int, order: int) -> tuple[
     square = x0 + lat.dx * np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     e = layout.element_index.get((j, i))
     if e is None:
-        g, w = np.polynomial.legendre.leggauss(order)
+        g, w = gauss_legendre(order)
         pts = x0 + lat.dx * (np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2) + 1) / 2
         return pts, np.outer(w, w).ravel() * lat.dx**2 / 4
     crack = int(layout.element_crack[e])

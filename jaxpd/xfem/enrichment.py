@@ -68,15 +68,19 @@ class Enrichment(eqx.Module):
         return (self.heaviside, self.tip)
 
 
-def _heaviside_key(layout, j: int, i: int):
-    """What a Heaviside element's stiffness and mass depend on: its place, its crack piece and which
-    corners are enriched; and its corner nodes and enriched rows (-1 inactive)."""
-    e = layout.element_index[(j, i)]
-    crack = int(layout.element_crack[e])
-    nodes = element_nodes(layout, j, i)
-    rows = np.array([layout.heaviside_row.get((crack, int(n)), -1) for n in nodes])
-    seg = layout.cracks[crack]
-    return (j, i, tuple(seg.start), tuple(seg.end), tuple(rows >= 0)), nodes, rows
+def _heaviside_keys(layout, elements: np.ndarray):
+    """``(keys, nodes (n, 4), rows (n, 4))`` of the Heaviside elements ``elements`` ``(n, 2)``
+    (j, i): what each one's stiffness and mass depend on (its place, its crack piece and which
+    corners are enriched: a cache key), its corner nodes and its enriched rows (-1 inactive)."""
+    nodes = element_nodes(layout, elements[:, 0], elements[:, 1]).T.reshape(-1, 4)
+    cracks = layout.element_crack[[layout.element_index[(j, i)] for j, i in elements.tolist()]].tolist()
+    row_of = layout.heaviside_row
+    rows = np.array([[row_of.get((c, n), -1) for n in corners] for c, corners in zip(cracks, nodes.tolist())],
+                    int).reshape(-1, 4)
+    segments = [layout.cracks[c] for c in cracks]
+    keys = [(j, i, tuple(seg.start), tuple(seg.end), tuple(r >= 0))
+            for (j, i), seg, r in zip(elements.tolist(), segments, rows)]
+    return keys, nodes, rows
 
 
 def _block(layout, elements, width, capacity, rows_capacity, D, thickness, order, dtype, cache=None) -> EnrichedBlock:
@@ -86,12 +90,13 @@ def _block(layout, elements, width, capacity, rows_capacity, D, thickness, order
     stiffness = np.zeros((capacity, W, W))
     mass = np.zeros((capacity, W))
     area = layout.lattice.dx**2
+    known = _heaviside_keys(layout, elements[:capacity]) if cache is not None else None
     for slot, (j, i) in enumerate(elements[:capacity]):
-        key, corner_nodes, corner_rows = _heaviside_key(layout, int(j), int(i)) if cache is not None else (None,) * 3
+        key = None if known is None else known[0][slot]
         if key in (cache or {}):
             stiffness[slot], mass[slot] = cache[key]
-            element_rows = corner_rows
-            nodes[slot] = corner_nodes
+            element_rows = known[2][slot]
+            nodes[slot] = known[1][slot]
         else:
             points, weights = element_rule(layout, int(j), int(i), order)
             basis = element_basis(layout, int(j), int(i), points)

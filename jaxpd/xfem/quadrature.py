@@ -8,7 +8,18 @@ crack tip at the collapsed vertex cancels the 1/r singularity of the branch-func
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
+
+
+@functools.cache
+def gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Points and weights of the ``n``-point Gauss–Legendre rule on [-1, 1], computed once per
+    ``n`` (numpy solves an eigenproblem for them; a cut element asks for them once per triangle)."""
+    g, w = np.polynomial.legendre.leggauss(n)
+    g.flags.writeable = w.flags.writeable = False
+    return g, w
 
 
 def triangle_rule(vertices: np.ndarray, n: int, singular: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -18,7 +29,7 @@ def triangle_rule(vertices: np.ndarray, n: int, singular: bool = False) -> tuple
     ``singular=True`` substitutes s = σ² along the collapsed direction, which makes √r-type
     integrands about ``vertices[0]`` (branch functions and their products) polynomial.
     """
-    g, w = np.polynomial.legendre.leggauss(n)
+    g, w = gauss_legendre(n)
     s, t = (g + 1) / 2, (g + 1) / 2  # s: from vertex 0 to the opposite edge, t: along that edge
     ws = w / 2
     if singular:
