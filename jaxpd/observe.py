@@ -57,7 +57,7 @@ def crack_nodes(damage: np.ndarray, lattice: Lattice, crack: Segment, *,
     return _crack_set(np.asarray(damage), lattice, crack, threshold)[0]
 
 
-def _box(rows: np.ndarray, columns: np.ndarray) -> tuple[slice, slice]:
+def _box_of(rows: np.ndarray, columns: np.ndarray) -> tuple[slice, slice]:
     """The smallest box holding the True ``rows`` ``(ny,)`` and ``columns`` ``(nx,)`` (empty if none)."""
     (r,), (c,) = np.nonzero(rows), np.nonzero(columns)
     if not len(r) or not len(c):
@@ -95,7 +95,7 @@ def crack_state(
     farthest = np.where(cset, dist, -np.inf)
     row_reach, column_reach = farthest.max(axis=1), farthest.max(axis=0)
     for r in np.arange(0.0, reach - min_branch_length + lattice.dx, lattice.dx):
-        box = _box(row_reach >= r, column_reach >= r)  # the nodes beyond r, labelled in their box only
+        box = _box_of(row_reach >= r, column_reach >= r)  # the nodes beyond r, labelled in their box only
         outer = cset[box] & (dist[box] >= r)
         labels, n = ndimage.label(outer, structure=_EIGHT)
         if n < 2:

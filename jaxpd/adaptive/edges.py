@@ -74,7 +74,6 @@ class BondGraph:
 
     def __init__(self, weights: np.ndarray, offsets, halo: int, body: np.ndarray):
         self.body = np.asarray(body, bool)
-        ny, nx = self.body.shape
         directions = list(offsets) + [(-di, -dj) for di, dj in offsets]
         column = {d: k for k, d in enumerate(directions)}
         self.cut = []
