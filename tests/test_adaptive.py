@@ -257,6 +257,24 @@ def test_switching_run_keeps_one_program_and_never_restores_a_bond(tmp_path):
 
 
 @pytest.mark.slow
+def test_the_window_layout_moves_no_result():
+    """The windows only share the PD nodes out for evaluation (each node's force is its own bonds'
+    sum, in one window): 16 windows of 40 nodes give case 1 (float32, 30 µs) the same damage,
+    displacements and switches as the default 8 windows."""
+    problem, _ = _problem()
+    runs = []
+    for options in ({}, {"windows": 16, "window": 40}):
+        adaptive = problem.replace(model={"kind": "adaptive", "adaptive": options}, time={"t_end": 30e-6})
+        sim = jaxpd.discretise(adaptive)
+        runs.append((jaxpd.run(sim, progress=False), sim.adapt))
+    (first, division), (second, other) = runs
+    assert other.window_shape == (40, 40) != division.window_shape and int(other.model.n_active) > 1
+    np.testing.assert_array_equal(first.damage, second.damage)
+    np.testing.assert_array_equal(first.displacement, second.displacement)
+    assert division.events and [e["n_pd_nodes"] for e in division.events] == [e["n_pd_nodes"] for e in other.events]
+
+
+@pytest.mark.slow
 def test_switches_without_fracture_reflect_little(x64):
     """A pulse crossing a PD disc that grows and shrinks: the reflected amplitude stays below 3 %,
     and the energy jump at a switch shrinks as the pulse gets smoother (it is the PD/XFE
