@@ -2,6 +2,7 @@
 model, the wake read off the bonds, the state transfer, the windows, switches without fracture,
 and switching runs against pure PD."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -146,6 +147,25 @@ def test_jump_dofs_keep_a_linear_field_with_a_jump():
     layout = path_layout(lattice, np.ones((11, 19), bool), wake.pieces())
     dofs = jump_dofs(layout, grid, range(layout.n_rows), sides)
     np.testing.assert_allclose(dofs, np.broadcast_to(jump / 2, dofs.shape), rtol=1e-9)
+
+
+def test_the_element_cache_holds_its_own_arrays():
+    """The Heaviside elements cached between rebuilds own their stiffness and mass (copies, not
+    views that would keep each rebuild's whole block alive: about 100 MB over case 3's switches),
+    and a rebuild from the cache gives the same blocks."""
+    from jaxpd.xfem.enrichment import build_enrichment
+
+    crack = Segment((0.0, 4.3), (20.0, 8.3))
+    lattice, _ = _cracked(crack)
+    wake = Wake(lattice)
+    wake.add_exact([crack.start, crack.end])
+    layout = path_layout(lattice, np.ones((11, 19), bool), wake.pieces())
+    cache = {}
+    blocks = [build_enrichment(layout, duran50(), capacity=80, element_capacity=40, tip_element_capacity=0,
+                               element_cache=cache) for _ in range(2)]
+    assert cache and all(a.base is None for pair in cache.values() for a in pair)
+    for a, b in zip(jax.tree.leaves(blocks[0]), jax.tree.leaves(blocks[1])):
+        np.testing.assert_array_equal(a, b)
 
 
 @pytest.mark.parametrize("loosen", [False, True])

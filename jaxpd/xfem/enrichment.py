@@ -91,24 +91,24 @@ def _block(layout, elements, width, capacity, rows_capacity, D, thickness, order
     mass = np.zeros((capacity, W))
     area = layout.lattice.dx**2
     known = _heaviside_keys(layout, elements[:capacity]) if cache is not None else None
-    for slot, (j, i) in enumerate(elements[:capacity]):
+    element_rows = np.full((capacity, width), -1)
+    for slot, (j, i) in enumerate(elements[:capacity].tolist()):
         key = None if known is None else known[0][slot]
         if key in (cache or {}):
             stiffness[slot], mass[slot] = cache[key]
-            element_rows = known[2][slot]
-            nodes[slot] = known[1][slot]
+            element_rows[slot], nodes[slot] = known[2][slot], known[1][slot]
         else:
-            points, weights = element_rule(layout, int(j), int(i), order)
-            basis = element_basis(layout, int(j), int(i), points)
+            points, weights = element_rule(layout, j, i, order)
+            basis = element_basis(layout, j, i, points)
             B = strain_operator(basis.grads, xp=np)  # (q, 3, W)
             stiffness[slot] = thickness * np.einsum("q,qki,kl,qlj->ij", weights, B, D, B)
             frac = np.concatenate([np.ones(4), weights @ basis.psi**2 / area])
             mass[slot] = np.repeat(frac, 2)
             nodes[slot] = basis.nodes
-            element_rows = basis.rows
-            if cache is not None:
-                cache[key] = (stiffness[slot], mass[slot])
-        rows[slot] = np.where((element_rows >= 0) & (element_rows < rows_capacity), element_rows, rows_capacity)
+            element_rows[slot] = basis.rows
+            if cache is not None:  # copies: a view would keep this whole block's arrays alive
+                cache[key] = (stiffness[slot].copy(), mass[slot].copy())
+    rows[:] = np.where((element_rows >= 0) & (element_rows < rows_capacity), element_rows, rows_capacity)
     as_float = lambda x: jnp.asarray(x, dtype=dtype)
     return EnrichedBlock(jnp.asarray(nodes), jnp.asarray(rows), as_float(stiffness), as_float(mass))
 
