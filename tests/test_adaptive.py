@@ -131,7 +131,7 @@ def test_region_helpers_match_their_plain_definitions():
         if mask.any():
             for point in rng.uniform(-2e-3, 20e-3, (5, 2)):
                 brute = np.min(np.hypot(x[mask] - point[0], y[mask] - point[1]))
-                assert _nearest(lattice, mask, point, 1e-3) == brute
+                assert _nearest(x, y, mask, point, 1e-3) == brute
 
 
 def test_jump_dofs_keep_a_linear_field_with_a_jump():

@@ -123,11 +123,11 @@ def _shifted(a: np.ndarray, offsets, reach: int) -> np.ndarray:
     return np.stack([padded[reach + dj:reach + dj + ny, reach + di:reach + di + nx] for di, dj in offsets])
 
 
-def _nearest(lattice: Lattice, nodes: np.ndarray, point: np.ndarray, guess: float) -> float:
+def _nearest(x: np.ndarray, y: np.ndarray, nodes: np.ndarray, point: np.ndarray, guess: float) -> float:
     """Distance (m) from ``point`` ``(2,)`` (m) to the nearest of the ``nodes`` ``(ny, nx)`` (at
-    least one True), looked for in squares around the point from half-width ``guess`` (m) up,
-    doubled until the nearest node found lies within the square's inscribed circle."""
-    x, y = lattice.coordinates()
+    least one True; coordinates ``x``, ``y`` ``(ny, nx)`` in m), looked for in squares around the
+    point from half-width ``guess`` (m) up, doubled until the nearest node found lies within the
+    square's inscribed circle."""
     reach = guess
     while True:
         near = nodes & (np.abs(x - point[0]) <= reach) & (np.abs(y - point[1]) <= reach)
@@ -399,7 +399,8 @@ class AdaptiveDivision:
         tips = self.tracks.tips
         if not len(tips) or not outside.any():
             return float("inf")
-        return float(min(_nearest(self.lattice, outside, tip, self.margin) for tip in tips))
+        x, y = self.lattice.coordinates()
+        return float(min(_nearest(x, y, outside, tip, self.margin) for tip in tips))
 
     def _opening_gap(self, layout, grid: np.ndarray, enriched: np.ndarray, sides, fresh) -> float | None:
         """How well the pieces that just became XFE keep the crack's opening: the largest

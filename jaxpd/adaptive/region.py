@@ -64,12 +64,9 @@ def dilated(mask: np.ndarray, structure: np.ndarray) -> np.ndarray:
     """``ndimage.binary_dilation(mask, structure)`` for a centred, odd-sized ``structure``,
     computed on the box of ``mask``'s nodes grown by the structure's reach only (the same array:
     nothing farther from a True node can be set)."""
-    rows, cols = np.nonzero(mask)
     out = np.zeros(mask.shape, bool)
-    if len(rows):
-        kr, kc = structure.shape[0] // 2, structure.shape[1] // 2
-        r0, r1 = max(rows.min() - kr, 0), min(rows.max() + kr + 1, mask.shape[0])
-        c0, c1 = max(cols.min() - kc, 0), min(cols.max() + kc + 1, mask.shape[1])
+    if mask.any():
+        r0, r1, c0, c1 = _box(mask, max(structure.shape) // 2)
         out[r0:r1, c0:c1] = ndimage.binary_dilation(mask[r0:r1, c0:c1], structure=structure)
     return out
 
