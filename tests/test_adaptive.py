@@ -168,6 +168,61 @@ def test_the_element_cache_holds_its_own_arrays():
         np.testing.assert_array_equal(a, b)
 
 
+def test_path_layout_rows_match_their_plain_definitions():
+    """The Heaviside rows of each cut element's corners and the first piece of each row (how a
+    node's sign is chosen), computed for all elements at once, are those of an element-by-element
+    walk over two paths."""
+    from jaxpd.xfem.basis import element_nodes
+
+    lattice = Lattice(nx=30, ny=20, dx=1.0, thickness=1.0)
+    wake = Wake(lattice)
+    wake.add_exact([(0.0, 7.3), (30.0, 12.3)])
+    wake.add_exact([(4.0, 17.6), (26.0, 15.4)])
+    layout = path_layout(lattice, np.ones((19, 29), bool), wake.pieces())
+    assert len(set(layout.piece_path.tolist())) == 2
+    by_path = {(int(c), int(n)): r for r, (c, n) in enumerate(zip(layout.dof_crack, layout.dof_node))}
+    rows, first = {}, -np.ones(layout.n_rows, int)
+    for (j, i), piece in zip(layout.elements, layout.element_crack):
+        for n in element_nodes(layout, int(j), int(i)):
+            r = by_path[(int(layout.piece_path[piece]), int(n))]
+            rows[(int(piece), int(n))] = r
+            first[r] = piece if first[r] < 0 else first[r]
+    assert layout.heaviside_row == rows
+    assert np.array_equal(layout.first_piece, first)
+
+
+def test_carried_rows_match_their_plain_definition():
+    """The enriched rows a switch carries over (by path and node; a renamed path under its new
+    id, negated if it turned; a key held twice from the surviving path's own row) are those of a
+    row-by-row dictionary, for random layouts."""
+    from types import SimpleNamespace
+
+    from jaxpd.adaptive.division import AdaptiveDivision
+
+    rng = np.random.default_rng(1)
+    n_nodes = 50
+    for _ in range(20):
+        def rows(paths):
+            pairs = [(c, n) for c in paths for n in rng.choice(n_nodes, rng.integers(0, 12), replace=False)]
+            return np.array([p[0] for p in pairs], int), np.array([p[1] for p in pairs], int)
+
+        old_crack, old_node = rows(range(5))
+        new_crack, new_node = rows(range(6))
+        renamed = {1: (0, True), 3: (2, False)} if rng.random() < 0.7 else {}
+        old_rows = {}
+        for r, (c, n) in sorted(enumerate(zip(old_crack.tolist(), old_node.tolist())), key=lambda row: row[1][0] in renamed):
+            ident, turned = renamed.get(c, (c, False))
+            old_rows.setdefault((ident, n), (r, -1.0 if turned else 1.0))
+        expected = [(r, *old_rows[key]) for r, key in enumerate(zip(new_crack.tolist(), new_node.tolist()))
+                    if key in old_rows]
+        division = SimpleNamespace(layout=SimpleNamespace(dof_crack=old_crack, dof_node=old_node),
+                                   wake=SimpleNamespace(renamed=dict(renamed)), lattice=SimpleNamespace(n_nodes=n_nodes))
+        to_row, from_row, signs = AdaptiveDivision._carried_rows(division, SimpleNamespace(dof_crack=new_crack,
+                                                                                           dof_node=new_node))
+        assert list(zip(to_row.tolist(), from_row.tolist(), signs.tolist())) == expected
+        assert not division.wake.renamed
+
+
 @pytest.mark.parametrize("loosen", [False, True])
 def test_wake_reads_the_crack_off_the_bonds(loosen):
     """A crack known only by its broken bonds converts to one conforming path through the elements

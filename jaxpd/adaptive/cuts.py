@@ -83,26 +83,35 @@ class PathLayout(EnrichmentLayout):
     piece_path: np.ndarray = None
 
     @functools.cached_property
+    def corner_rows(self) -> np.ndarray:
+        """``(n_e, 4)`` int: the Heaviside row of each cut element's corners (element order as
+        ``elements``, corners as :func:`~jaxpd.xfem.basis.element_nodes`): the row of the
+        piece's path and the corner's node."""
+        j, i = self.elements.T
+        nodes = element_nodes(self, j, i).T.reshape(-1, 4)
+        n = self.lattice.n_nodes
+        keys = np.asarray(self.dof_crack) * n + np.asarray(self.dof_node)
+        order = np.argsort(keys, kind="stable")
+        wanted = self.piece_path[self.element_crack][:, None] * n + nodes
+        at = order[np.minimum(np.searchsorted(keys, wanted, sorter=order), max(len(keys) - 1, 0))]
+        require(bool(np.all(keys[at] == wanted)), "a cut element's node has no Heaviside row of its path")
+        return at
+
+    @functools.cached_property
     def heaviside_row(self) -> dict[tuple[int, int], int]:
         """``(piece, node) → row`` of the Heaviside rows (the row of the piece's path and node)."""
-        by_path = {(int(c), int(n)): r for r, (c, n) in enumerate(zip(self.dof_crack, self.dof_node))}
-        rows = {}
-        for (j, i), piece in zip(self.elements, self.element_crack):
-            path = int(self.piece_path[piece])
-            for n in element_nodes(self, int(j), int(i)):
-                rows[(int(piece), int(n))] = by_path[(path, int(n))]
-        return rows
+        j, i = self.elements.T
+        nodes = element_nodes(self, j, i).T.reshape(-1, 4)
+        pieces = np.repeat(self.element_crack, 4)
+        return dict(zip(zip(pieces.tolist(), nodes.ravel().tolist()), self.corner_rows.ravel().tolist()))
 
     @functools.cached_property
     def first_piece(self) -> np.ndarray:
         """``(n_rows,)``: per Heaviside row, the piece of the first cut element holding its node
         (the piece whose side gives the node's sign)."""
         first = -np.ones(self.n_rows, int)
-        for (j, i), piece in zip(self.elements, self.element_crack):
-            for n in element_nodes(self, int(j), int(i)):
-                r = self.heaviside_row[(int(piece), int(n))]
-                if first[r] < 0:
-                    first[r] = int(piece)
+        rows, at = np.unique(self.corner_rows.ravel(), return_index=True)  # each row's first corner
+        first[rows] = np.repeat(self.element_crack, 4)[at]
         return first
 
 

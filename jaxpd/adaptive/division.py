@@ -435,6 +435,27 @@ class AdaptiveDivision:
             scale = max(scale, float(np.hypot(*pd)))
         return float(max(gaps) / scale) if gaps and scale > 0 else None
 
+    def _carried_rows(self, layout):
+        """``(to_row, from_row, signs)``: the enriched rows of ``layout`` that existed before the
+        switch, keyed by (path, node), the rows they come from and ±1 (a path that joined another
+        is looked up under its new id, negated if it turned round; a key held twice takes the
+        surviving path's own row first). Consumes :attr:`Wake.renamed`."""
+        crack, node = self.layout.dof_crack, self.layout.dof_node
+        ident, sign = crack.copy(), np.ones(len(crack))
+        moved = np.zeros(len(crack), bool)
+        for old, (new_id, turned) in self.wake.renamed.items():
+            at = crack == old
+            ident[at], sign[at], moved[at] = new_id, -1.0 if turned else 1.0, True
+        self.wake.renamed.clear()
+        n = self.lattice.n_nodes
+        order = np.argsort(moved, kind="stable")  # the paths' own rows first
+        keys, first = np.unique(ident[order] * n + node[order], return_index=True)  # first of each key
+        wanted = np.asarray(layout.dof_crack) * n + np.asarray(layout.dof_node)
+        at = np.minimum(np.searchsorted(keys, wanted), max(len(keys) - 1, 0))
+        found = keys[at] == wanted if len(keys) else np.zeros(len(wanted), bool)
+        source = order[first[at[found]]]
+        return np.flatnonzero(found), source, sign[source]
+
     def _carry(self, new: AdaptiveModel, layout, state, sides):
         """``(state, fresh)``: ``state`` on the new model, grid dofs as they are, enriched rows by
         (path, node) (those of a path that joined another under its new id, negated if it turned
@@ -442,17 +463,8 @@ class AdaptiveDivision:
         (``sides``) on the ``fresh`` rows (new ones), the acceleration recomputed. The map of
         the enriched rows stays as :attr:`transfer_rows` ``(grid (2, ny, nx), table (capacity, 2))
         -> table`` until the next switch."""
-        old_rows = {}
-        rows = list(enumerate(zip(self.layout.dof_crack.tolist(), self.layout.dof_node.tolist())))
-        for r, (c, n) in sorted(rows, key=lambda row: row[1][0] in self.wake.renamed):
-            ident, turned = self.wake.renamed.get(c, (c, False))
-            old_rows.setdefault((ident, n), (r, -1.0 if turned else 1.0))
-        self.wake.renamed.clear()
-        keys = list(zip(layout.dof_crack.tolist(), layout.dof_node.tolist()))
-        fresh = [r for r, key in enumerate(keys) if key not in old_rows]
-        carried = [(r, *old_rows[key]) for r, key in enumerate(keys) if key in old_rows]
-        to_row, from_row, signs = (np.array([c[k] for c in carried], dtype).reshape(-1)
-                                   for k, dtype in ((0, int), (1, int), (2, float)))
+        to_row, from_row, signs = self._carried_rows(layout)
+        fresh = np.setdiff1d(np.arange(layout.n_rows), to_row).tolist()
 
         def enriched(grid, table):
             grid, table = to_host(grid), to_host(table)

@@ -38,8 +38,8 @@ def _intact_at(weights: np.ndarray, offsets, halo: int, j: np.ndarray, i: np.nda
 
 
 def element_breaks(across: np.ndarray, up: np.ndarray) -> np.ndarray:
-    """``(ny - 1, nx - 1, 4)`` bool: which of each element's edges (bottom, right, top, left) is broken."""
-    return np.stack([across[:-1], up[:, 1:], across[1:], up[:, :-1]], axis=-1)
+    """``(ny - 1, nx - 1)`` int: how many of each element's four edges are broken."""
+    return across[:-1].astype(int) + up[:, 1:] + across[1:] + up[:, :-1]
 
 
 def element_edges(j: int, i: int) -> tuple[Edge, Edge, Edge, Edge]:
@@ -93,6 +93,7 @@ class BondGraph:
     def _block(self) -> None:
         self.blocked = (self.cut[0] | ~(self.body[:, :-1] & self.body[:, 1:]),
                         self.cut[1] | ~(self.body[:-1] & self.body[1:]))
+        self._sides = {}  # (node, near) -> sides(node, near), valid while the cut edges stay
 
     def fix(self, cuts: dict) -> None:
         """Take ``cuts`` (edge → cut) as they are: the edges of converted elements keep the state
@@ -108,7 +109,7 @@ class BondGraph:
 
     def element_cuts(self) -> np.ndarray:
         """``(ny - 1, nx - 1)`` int: how many of each element's edges are cut."""
-        return element_breaks(*self.cut).sum(axis=-1)
+        return element_breaks(*self.cut)
 
     def groups(self, rows: slice, cols: slice) -> np.ndarray:
         """``(len(rows), len(cols))`` int: the nodes of the box ``rows`` × ``cols`` labelled by side,
@@ -138,7 +139,15 @@ class BondGraph:
     def sides(self, node: int, near: int = 2) -> tuple[np.ndarray, np.ndarray]:
         """``(own, other)`` flat indices of the body nodes within ``near`` nodes of ``node`` (a
         square): those on its side, and those on the other side of the crack (the largest other
-        group of the square, :meth:`groups`; empty if there is none)."""
+        group of the square, :meth:`groups`; empty if there is none). Kept until the cut edges
+        change (:meth:`fix`): a switch asks again for the same nodes (the wake's corners, the
+        jumps of new rows, the opening check), read-only."""
+        key = (int(node), int(near))
+        if key not in self._sides:
+            self._sides[key] = self._split(*key)
+        return self._sides[key]
+
+    def _split(self, node: int, near: int) -> tuple[np.ndarray, np.ndarray]:
         ny, nx = self.body.shape
         j, i = divmod(node, nx)
         rows, cols = slice(max(0, j - near), min(ny, j + near + 1)), slice(max(0, i - near), min(nx, i + near + 1))
@@ -148,10 +157,12 @@ class BondGraph:
 
         def flat(mask):
             jj, ii = np.nonzero(mask)
-            return (jj + rows.start) * nx + (ii + cols.start)
+            out = (jj + rows.start) * nx + (ii + cols.start)
+            out.flags.writeable = False
+            return out
 
         candidates = label[(label != own) & inside]
-        other = flat((label == np.bincount(candidates).argmax()) & inside) if len(candidates) else np.zeros(0, int)
+        other = flat((label == np.bincount(candidates).argmax()) & inside) if len(candidates) else flat(np.zeros_like(inside))
         return flat((label == own) & inside), other
 
     def other_side(self, node: int, near: int = 2) -> np.ndarray:

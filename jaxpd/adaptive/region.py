@@ -72,10 +72,24 @@ def dilated(mask: np.ndarray, structure: np.ndarray) -> np.ndarray:
 
 
 def _box(mask: np.ndarray, grow: int) -> tuple[int, int, int, int]:
-    rows, cols = np.nonzero(mask)
-    ny, nx = mask.shape
-    return (max(0, rows.min() - grow), min(ny, rows.max() + 1 + grow), max(0, cols.min() - grow),
-            min(nx, cols.max() + 1 + grow))
+    return _grown(_tight(mask), grow, mask.shape)
+
+
+def _tight(mask: np.ndarray) -> tuple[int, int, int, int]:
+    """``(r0, r1, c0, c1)``: the smallest box holding the True nodes of ``mask`` (some)."""
+    (rows,), (cols,) = np.nonzero(mask.any(axis=1)), np.nonzero(mask.any(axis=0))
+    return rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+
+
+def _grown(box, grow: int, shape) -> tuple[int, int, int, int]:
+    """``box`` grown by ``grow`` nodes each way, clamped to the lattice ``shape`` ``(ny, nx)``."""
+    r0, r1, c0, c1 = box
+    return max(0, r0 - grow), min(shape[0], r1 + grow), max(0, c0 - grow), min(shape[1], c1 + grow)
+
+
+def _union(a, b) -> tuple[int, int, int, int]:
+    """The smallest box holding the boxes ``a`` and ``b``."""
+    return min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3])
 
 
 def _fits(box, shape) -> bool:
@@ -134,22 +148,24 @@ def pack_windows(pd: np.ndarray, shape: tuple[int, int], n_windows: int, grow: i
         shares = [piece] if _fits(_box(piece, grow), shape) else _by_anchor(piece, anchors)
         parts += [p for share in shares for p in _split(share, grow, shape)]
     parts.sort(key=lambda p: -int(p.sum()))
-    windows: list[np.ndarray] = []
+    windows: list[tuple[np.ndarray, tuple]] = []  # (own nodes, their tight box)
     for part in parts:
-        require(_fits(_box(part, grow), shape), f"the PD region has a piece {_box(part, 0)} wider than an adaptive "
-                f"window of {shape[0]} x {shape[1]} nodes less its horizon: raise the window size")
-        for k, own in enumerate(windows):
-            if _fits(_box(own | part, grow), shape):
-                windows[k] = own | part
+        box = _tight(part)
+        require(_fits(_grown(box, grow, pd.shape), shape), f"the PD region has a piece {_grown(box, 0, pd.shape)} "
+                f"wider than an adaptive window of {shape[0]} x {shape[1]} nodes less its horizon: raise the window size")
+        for k, (own, own_box) in enumerate(windows):
+            union = _union(own_box, box)
+            if _fits(_grown(union, grow, pd.shape), shape):
+                windows[k] = (own | part, union)
                 break
         else:
-            windows.append(part)
+            windows.append((part, box))
     require(len(windows) <= n_windows, f"the PD region needs {len(windows)} adaptive windows of {shape[0]} x "
             f"{shape[1]} nodes, the model has {n_windows}: raise windows (or the window size)")
     ny, nx = pd.shape
     out = []
-    for own in windows:
-        r0, r1, c0, c1 = _box(own, grow)
+    for own, box in windows:
+        r0, r1, c0, c1 = _grown(box, grow, pd.shape)
         row = min(max(0, r0 - (shape[0] - (r1 - r0)) // 2), ny - shape[0])
         col = min(max(0, c0 - (shape[1] - (c1 - c0)) // 2), nx - shape[1])
         out.append(((row, col), own))

@@ -73,13 +73,12 @@ def _heaviside_keys(layout, elements: np.ndarray):
     (j, i): what each one's stiffness and mass depend on (its place, its crack piece and which
     corners are enriched: a cache key), its corner nodes and its enriched rows (-1 inactive)."""
     nodes = element_nodes(layout, elements[:, 0], elements[:, 1]).T.reshape(-1, 4)
-    cracks = layout.element_crack[[layout.element_index[(j, i)] for j, i in elements.tolist()]].tolist()
+    cracks = layout.element_crack[[layout.element_index[(j, i)] for j, i in elements.tolist()]]
     row_of = layout.heaviside_row
-    rows = np.array([[row_of.get((c, n), -1) for n in corners] for c, corners in zip(cracks, nodes.tolist())],
-                    int).reshape(-1, 4)
-    segments = [layout.cracks[c] for c in cracks]
-    keys = [(j, i, tuple(seg.start), tuple(seg.end), tuple(r >= 0))
-            for (j, i), seg, r in zip(elements.tolist(), segments, rows)]
+    corners = zip(np.repeat(cracks, 4).tolist(), nodes.ravel().tolist())
+    rows = np.array([row_of.get(corner, -1) for corner in corners], int).reshape(-1, 4)
+    ends = [(*layout.cracks[c].start, *layout.cracks[c].end) for c in cracks.tolist()]
+    keys = list(zip(elements[:, 0].tolist(), elements[:, 1].tolist(), ends, map(tuple, (rows >= 0).tolist())))
     return keys, nodes, rows
 
 
@@ -92,11 +91,11 @@ def _block(layout, elements, width, capacity, rows_capacity, D, thickness, order
     area = layout.lattice.dx**2
     known = _heaviside_keys(layout, elements[:capacity]) if cache is not None else None
     element_rows = np.full((capacity, width), -1)
+    hits = []
     for slot, (j, i) in enumerate(elements[:capacity].tolist()):
         key = None if known is None else known[0][slot]
         if key in (cache or {}):
-            stiffness[slot], mass[slot] = cache[key]
-            element_rows[slot], nodes[slot] = known[2][slot], known[1][slot]
+            hits.append(slot)
         else:
             points, weights = element_rule(layout, j, i, order)
             basis = element_basis(layout, j, i, points)
@@ -108,6 +107,10 @@ def _block(layout, elements, width, capacity, rows_capacity, D, thickness, order
             element_rows[slot] = basis.rows
             if cache is not None:  # copies: a view would keep this whole block's arrays alive
                 cache[key] = (stiffness[slot].copy(), mass[slot].copy())
+    if hits:  # the cached elements in one pass
+        stiffness[hits] = np.stack([cache[known[0][slot]][0] for slot in hits])
+        mass[hits] = np.stack([cache[known[0][slot]][1] for slot in hits])
+        element_rows[hits], nodes[hits] = known[2][hits], known[1][hits]
     rows[:] = np.where((element_rows >= 0) & (element_rows < rows_capacity), element_rows, rows_capacity)
     as_float = lambda x: jnp.asarray(x, dtype=dtype)
     return EnrichedBlock(jnp.asarray(nodes), jnp.asarray(rows), as_float(stiffness), as_float(mass))
