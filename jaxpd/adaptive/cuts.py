@@ -156,8 +156,14 @@ def node_signs(layout: PathLayout, rows=None) -> np.ndarray:
 def plane_design(xy: np.ndarray, node: int, other: np.ndarray, dx: float) -> np.ndarray | None:
     """``(len(other), 3)`` least-squares design of a plane through the nodes ``other`` about
     ``node`` (``xy`` ``(n, 2)`` m), or None when they do not fix one (fewer than 3, or collinear)."""
-    design = np.column_stack([np.ones(len(other)), (xy[other] - xy[node]) / dx])
-    return design if len(other) >= 3 and np.linalg.matrix_rank(design) == 3 else None
+    if len(other) < 3:
+        return None
+    offsets = (xy[other] - xy[node]) / dx
+    design = np.column_stack([np.ones(len(other)), offsets])
+    edges = offsets[1:] - offsets[0]
+    if np.abs(np.outer(edges[:, 0], edges[:, 1]) - np.outer(edges[:, 1], edges[:, 0])).max() > 1e-6:
+        return design  # three of the nodes span a triangle: rank 3 beyond any rounding (no SVD needed)
+    return design if np.linalg.matrix_rank(design) == 3 else None
 
 
 def fit_plane(xy: np.ndarray, values: np.ndarray, node: int, nodes: np.ndarray, dx: float) -> np.ndarray | None:

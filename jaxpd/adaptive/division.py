@@ -111,8 +111,10 @@ def lattice_stiffness(material: Material, horizon: float, dx: float, partial_vol
 
 @jax.jit
 def _bond_state(force: PDForce, history):
-    """Damage ``(ny, nx)`` and bond weights ``(n_off, ny+2P, nx+2P)`` of the whole lattice."""
-    return force.damage(history), force.weights(history)
+    """Damage ``(ny, nx)`` and the intact bonds ``(n_off, ny+2P, nx+2P)`` bool (weight at least
+    1/2, family only) of the whole lattice: what the bond graph reads, a quarter of the weights'
+    bytes to move to the host."""
+    return force.damage(history), force.weights(history) >= 0.5
 
 
 def _shifted(a: np.ndarray, offsets, reach: int) -> np.ndarray:
@@ -252,8 +254,8 @@ class AdaptiveDivision:
     def _bonds(self, force: PDForce, history):
         """``(damage (ny, nx), sides)`` of the bond ``history``: the damage map and the
         :class:`~jaxpd.adaptive.edges.BondGraph`, with the converted elements' edges as converted."""
-        damage, weights = (np.asarray(to_host(a)) for a in _bond_state(force, history))
-        sides = BondGraph(weights, self.family.offsets, self.family.halo, self.body)
+        damage, intact = (np.asarray(to_host(a)) for a in _bond_state(force, history))
+        sides = BondGraph(intact, self.family.offsets, self.family.halo, self.body)
         sides.fix(self.wake.cut)
         return damage, sides
 
@@ -319,22 +321,24 @@ class AdaptiveDivision:
         enrichment = build_enrichment(layout, self.xfe_material, capacity=self.dof_capacity,
                                       element_capacity=self.element_capacity, tip_element_capacity=0, dtype=self.dtype,
                                       element_cache=self._elements)
-        xfe_rows = jnp.asarray(xfe_nodes, self.dtype)
-        m_u, m_a = self._mass(self.material, lat.dx, enrichment, xfe_rows)
-        grid_mass = np.where(xfe_nodes, np.asarray(m_u), float(self.material.rho) * lat.volume)
+        xfe_rows = jax.device_put(xfe_nodes.astype(self.dtype))
+        m_u, m_a = (np.asarray(m) for m in self._mass(self.material, lat.dx, enrichment, xfe_rows))
+        grid_mass = np.where(xfe_nodes, m_u, float(self.material.rho) * lat.volume)
         origins, family, breakable, rows, n_active = self._windows(pd)
         coupling = elements & element_corners(pd).any(axis=0)
         kinds = region_kinds(pd, xfe_nodes, coupling, bonded_to(xfe_nodes, self.family.offsets))
-        mass = (jnp.asarray(np.broadcast_to(grid_mass, (2,) + lat.shape), self.dtype),
-                jnp.broadcast_to(m_a[:, None], (self.dof_capacity, 2)).astype(self.dtype))
+        mass = (np.broadcast_to(grid_mass, (2,) + lat.shape).astype(self.dtype),
+                np.broadcast_to(m_a[:, None], (self.dof_capacity, 2)).astype(self.dtype))
+        arrays = jax.device_put((origins, np.asarray(n_active, np.int32), family, breakable, rows.astype(self.dtype),
+                                 kinds, mass, np.asarray(self.horizon, self.dtype)))  # one transfer
+        origins, n_active, family, breakable, rows, kinds, mass, horizon = arrays
         schedule = getattr(getattr(self, "model", None), "schedule", None)
         model = AdaptiveModel(
-            material=self.material, bonds=self.family, s_c=self.s_c, horizon=jnp.asarray(self.horizon, self.dtype),
-            window_shape=self.window_shape, origins=jnp.asarray(origins), n_active=jnp.asarray(n_active, jnp.int32),
-            window_family=jnp.asarray(family),
-            window_breakable=jnp.asarray(breakable), window_rows=jnp.asarray(rows, self.dtype), xfe_rows=xfe_rows,
-            element_stiffness=self.k_e, enrichment=enrichment, kinds=jnp.asarray(kinds), mass=mass, load=self.load,
-            free=self.free, velocity=self.velocity, critical_dt=critical_dt, rule=self.rule, schedule=schedule)
+            material=self.material, bonds=self.family, s_c=self.s_c, horizon=horizon, window_shape=self.window_shape,
+            origins=origins, n_active=n_active, window_family=family, window_breakable=breakable, window_rows=rows,
+            xfe_rows=xfe_rows, element_stiffness=self.k_e, enrichment=enrichment, kinds=kinds, mass=mass,
+            load=self.load, free=self.free, velocity=self.velocity, critical_dt=critical_dt, rule=self.rule,
+            schedule=schedule)
         return model, layout
 
     def _stable_dt(self, model: AdaptiveModel, history) -> float:

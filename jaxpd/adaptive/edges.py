@@ -69,7 +69,8 @@ class BondGraph:
     nodes see opposite sides, so they share only the odd bond that crosses it at a shallow angle;
     on one side, even a strip loosened from the face (its neighbour bonds broken, longer ones
     intact) shares most of its partners with the face. ``weights`` ``(n_off, ny+2P, nx+2P)``: the
-    whole lattice's bond weights (zero outside the family, :meth:`jaxpd.pd.PDForce.weights`).
+    whole lattice's bond weights (zero outside the family, :meth:`jaxpd.pd.PDForce.weights`), or
+    their mask ``weights >= 1/2`` (bool: the same graph).
     """
 
     def __init__(self, weights: np.ndarray, offsets, halo: int, body: np.ndarray):

@@ -112,8 +112,7 @@ def _block(layout, elements, width, capacity, rows_capacity, D, thickness, order
         mass[hits] = np.stack([cache[known[0][slot]][1] for slot in hits])
         element_rows[hits], nodes[hits] = known[2][hits], known[1][hits]
     rows[:] = np.where((element_rows >= 0) & (element_rows < rows_capacity), element_rows, rows_capacity)
-    as_float = lambda x: jnp.asarray(x, dtype=dtype)
-    return EnrichedBlock(jnp.asarray(nodes), jnp.asarray(rows), as_float(stiffness), as_float(mass))
+    return EnrichedBlock(nodes, rows, stiffness.astype(dtype), mass.astype(dtype))  # host arrays
 
 
 def build_enrichment(
@@ -151,6 +150,7 @@ def build_enrichment(
     cap_h = len(heav) if element_capacity is None else int(element_capacity)
     cap_t = len(tips) if tip_element_capacity is None else int(tip_element_capacity)
     overflow = layout.n_rows > cap or len(heav) > cap_h or len(tips) > cap_t
+    dtype = jax.dtypes.canonicalize_dtype(float if dtype is None else dtype)  # jax's default float
     blocks = [
         _block(layout, els, width, c, cap, D, h, order, dtype, cache)
         for els, width, c, order, cache in (
@@ -165,15 +165,15 @@ def build_enrichment(
     dof_kind = np.full(cap, -1, np.int32)
     n = min(cap, layout.n_rows)
     dof_node[:n], dof_kind[:n] = layout.dof_node[:n], layout.dof_kind[:n]
-    return Enrichment(
+    return jax.device_put(Enrichment(  # every array to the device in one transfer
         heaviside=blocks[0],
         tip=blocks[1],
-        dof_node=jnp.asarray(dof_node),
-        dof_kind=jnp.asarray(dof_kind),
-        standard_mask=jnp.asarray(layout.element_mask & ~placed),
-        overflow=jnp.asarray(overflow),
+        dof_node=dof_node,
+        dof_kind=dof_kind,
+        standard_mask=layout.element_mask & ~placed,
+        overflow=np.asarray(overflow),
         shape=lat.shape,
-    )
+    ))
 
 
 def _element_forces(u: jnp.ndarray, a: jnp.ndarray, enrichment: Enrichment):
