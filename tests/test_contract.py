@@ -173,3 +173,29 @@ def test_simulate_saves_and_masks(x64):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     with pytest.raises(ValueError, match="must divide"):
         jaxpd.simulate(model, state, scheme, dt, n_steps=10, save=lambda m, s: s.t, save_every=4)
+
+
+@pytest.mark.parametrize("kind", ["pd", "coupled"])
+def test_a_restart_recomputes_the_acceleration_of_a_changed_model(x64, kind):
+    """simulate(restart=True) starts with an uncounted step of size zero: on a state its model
+    stepped it changes no bit; after the model changed (here a stiffer material, breaking a
+    bond at the current displacement) it gives the state the new model's acceleration and bond
+    history at the same u, v and t, bit for bit those of ``acceleration``, before its steps."""
+    _, model, history = _plate(kind)
+    scheme, dt = jaxpd.CentralDifference(), 0.5 * model.stable_dt()
+    state = jaxpd.simulate(model, jaxpd.initial_state(model, history), scheme, dt, n_steps=30).state
+    for n in (1, 4):
+        plain = jaxpd.simulate(model, state, scheme, dt, n_steps=n).state
+        again = jaxpd.simulate(model, state, scheme, dt, n_steps=n, restart=True).state
+        for a, b in zip(jax.tree.leaves(plain), jax.tree.leaves(again)):
+            assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
+    changed = model.with_parameters(E=1.3 * float(model.material.E), s_c=0.05 * float(model.parameters()["s_c"]))
+    a, bonds = jax.jit(jaxpd.solve.state.acceleration)(changed, state.u, state.bonds, state.t)
+    restarted = jaxpd.simulate(changed, state, scheme, dt, n_steps=0, restart=True).state
+    assert int(restarted.step) == int(state.step) and float(restarted.t) == float(state.t)
+    expected = eqx.tree_at(lambda s: (s.a, s.bonds), state, (a, bonds))
+    for x, y in zip(jax.tree.leaves(restarted), jax.tree.leaves(expected)):
+        assert np.asarray(x).tobytes() == np.asarray(y).tobytes()
+    assert int(changed.n_broken(bonds)) > int(model.n_broken(state.bonds))  # the zero step did break bonds
+    with pytest.raises(ValueError, match="explicit scheme"):
+        jaxpd.simulate(model, state, jaxpd.ImplicitNewmark(), dt, n_steps=2, restart=True)

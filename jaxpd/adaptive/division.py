@@ -12,7 +12,9 @@ chunk runs the same compiled program. The state is carried over:
   displacement and velocity, and the Heaviside rows of newly cut elements get the jump across
   the path (:func:`~jaxpd.adaptive.cuts.jump_dofs`), so the opening is kept; rows that already
   existed keep their values; bonds are never restored;
-* the acceleration is recomputed with the new operator.
+* the acceleration (and the breaking of the bonds the new windows hold) is left to the next
+  chunk: its first step, of size zero, recomputes them with the new operator
+  (:func:`~jaxpd.solve.simulate` with ``restart=True``), in the same compiled program.
 
 The XFE elements take the bulk stiffness of the PD lattice's bonds (:func:`lattice_stiffness`),
 so PD and XFE carry a wave alike and a node that switches sides meets the same medium.
@@ -43,7 +45,6 @@ from jaxpd.materials import Material, critical_stretch, micromodulus
 from jaxpd.pd.bonds import build_family
 from jaxpd.pd.breaking import BreakingRule, HardBreaking
 from jaxpd.pd.force import PDForce
-from jaxpd.solve.state import acceleration
 from jaxpd.xfem.basis import element_nodes
 from jaxpd.xfem.element import q4_stiffness
 from jaxpd.xfem.cut import signed_distance
@@ -194,7 +195,6 @@ class AdaptiveDivision:
                                                                        material.thickness, True), self.dtype)
         self._mass = jax.jit(lumped_mass)
         self._elements: dict = {}  # Heaviside element stiffness and mass, kept over switches
-        self._restart = jax.jit(acceleration)
         history = rule.initial(alive, self.dtype)
         self.history0 = history
         whole = PDForce(bonds=family, s_c=self.s_c, horizon=jnp.asarray(self.horizon, self.dtype),
@@ -204,14 +204,16 @@ class AdaptiveDivision:
         self.wake.renamed.clear()  # the first layout has every path under its final id
         self.model = dataclasses.replace(self.model, critical_dt=np.asarray(self._stable_dt(self.model, history)))
         self.events: list[dict] = []
-        self._first_pd, self._last_step = int(self.pd.sum()), 0
+        self._first_pd, self._last_step, self._end_step = int(self.pd.sum()), 0, 0
         self.transfer_rows, self._programs = None, set()
         self._snapshot(self.model)
 
     def stepped(self, n_steps: int, model: AdaptiveModel, state) -> None:
         """Note a chunk of ``n_steps`` steps of ``(model, state)``. The run's compiled stepping
         programs are the distinct chunk signatures (steps, pytree structure, leaf shapes and
-        dtypes: what ``jax.jit`` keys its cache on), reported as ``stepping_programs``."""
+        dtypes: what ``jax.jit`` keys its cache on), reported as ``stepping_programs``; the chunk's
+        last step ends the region's time in :meth:`report`."""
+        self._end_step = int(state.step) + n_steps
         leaves, structure = jax.tree.flatten((model, state))
         avals = tuple((np.shape(x), str(getattr(x, "dtype", type(x).__name__)),
                        bool(getattr(x, "weak_type", isinstance(x, (int, float))))) for x in leaves)
@@ -247,7 +249,8 @@ class AdaptiveDivision:
                 "changed (not E or the loads)")
         self.wake, self.tracks, self.pd, self.layout = copy.deepcopy(wake), copy.deepcopy(tracks), pd, layout
         self.s_c, self.material, self.rule = model.s_c, model.material, model.rule
-        self.model, self.events, self._last_step, self.transfer_rows, self._programs = model, [], 0, None, set()
+        self.model, self.events, self.transfer_rows, self._programs = model, [], None, set()
+        self._last_step = self._end_step = 0
         return model
 
     # -- dividing -------------------------------------------------------------------------------
@@ -364,7 +367,8 @@ class AdaptiveDivision:
         """``(model, state)`` with the PD nodes ``pd`` ``(ny, nx)`` bool and the wake as it is: the
         model rebuilt and the state carried over (module docstring), the switch logged with
         ``facts``. ``sides``: the :class:`~jaxpd.adaptive.edges.BondGraph` of ``state`` (built
-        when new Heaviside rows need it)."""
+        when new Heaviside rows need it). The state's acceleration is still the old model's: step
+        it with ``simulate(..., restart=True)``, whose first, zero-size step recomputes it."""
         old = self.pd
         new, layout = self._assemble(pd, model.critical_dt)
         if sides is None:
@@ -385,7 +389,7 @@ class AdaptiveDivision:
         of the pieces it converted, :meth:`_opening_gap`), the mean PD fraction of the lattice
         over the steps, the window layout, the smallest clearance, the largest opening gap and
         the number of compiled stepping programs (:meth:`stepped`)."""
-        steps = [0] + [e["step"] for e in self.events] + [max(self._last_step, *(e["step"] for e in self.events), 0)]
+        steps = [0] + [e["step"] for e in self.events] + [max(self._end_step, *(e["step"] for e in self.events), 0)]
         counts = [self._first_pd] + [e["n_pd_nodes"] for e in self.events]
         held = np.diff(steps)
         mean = float(np.dot(held, counts) / held.sum()) if held.sum() else float(counts[-1])
@@ -464,7 +468,8 @@ class AdaptiveDivision:
         """``(state, fresh)``: ``state`` on the new model, grid dofs as they are, enriched rows by
         (path, node) (those of a path that joined another under its new id, negated if it turned
         round; the surviving path's own row first), the jump of the field across the crack
-        (``sides``) on the ``fresh`` rows (new ones), the acceleration recomputed. The map of
+        (``sides``) on the ``fresh`` rows (new ones); the acceleration and the bond history as
+        they were (the next chunk's zero step recomputes them, module docstring). The map of
         the enriched rows stays as :attr:`transfer_rows` ``(grid (2, ny, nx), table (capacity, 2))
         -> table`` until the next switch."""
         to_row, from_row, signs = self._carried_rows(layout)
@@ -481,5 +486,4 @@ class AdaptiveDivision:
         self.transfer_rows = enriched  # linear in (grid, table): tangents cross the switch the same way
         u = (state.u[0], enriched(state.u[0], state.u[1]))
         v = (state.v[0], enriched(state.v[0], state.v[1]))
-        a, history = self._restart(new, u, state.bonds, state.t)
-        return dataclasses.replace(state, u=u, v=v, a=a, bonds=history), fresh
+        return dataclasses.replace(state, u=u, v=v), fresh

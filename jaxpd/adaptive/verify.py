@@ -63,9 +63,7 @@ def switch_consistency(*, dx: float = 0.5e-3, horizon: float = 2e-3, length: flo
     model, state = division.move(sim.model, sim.state, none)
     zeros = state.u[1]
     state = dataclasses.replace(state, u=(jnp.asarray(u, model.dtype), zeros), v=(jnp.asarray(v, model.dtype), zeros))
-    a, _ = division._restart(model, state.u, state.bonds, state.t)
-    reference = dataclasses.replace(state, a=a)
-    state = reference
+    reference = state  # every chunk below starts with a zero step: the acceleration of the pulse, of each switch
     jumps = []
     for k in range(switches):
         disc = np.zeros(lattice.shape, bool)
@@ -73,9 +71,10 @@ def switch_consistency(*, dx: float = 0.5e-3, horizon: float = 2e-3, length: flo
         before = float(_energy(model, state))
         model, state = division.move(model, state, disc)
         jumps.append(abs(float(_energy(model, state)) - before) / before)
-        state = simulate(model, state, sim.scheme, sim.dt, n_steps=chunk, adjoint=DirectAdjoint()).state
+        state = simulate(model, state, sim.scheme, sim.dt, n_steps=chunk, adjoint=DirectAdjoint(), restart=True).state
     model, state = division.move(model, state, none)
-    reference = simulate(model, reference, sim.scheme, sim.dt, n_steps=chunk * switches, adjoint=DirectAdjoint()).state
+    reference = simulate(model, reference, sim.scheme, sim.dt, n_steps=chunk * switches, adjoint=DirectAdjoint(),
+                         restart=True).state
     behind = x < x0 + speed * float(state.t) - 3 * width
     gap = np.abs(np.asarray(state.u[0][0]) - np.asarray(reference.u[0][0]))[behind]
     return dict(energy_jumps=jumps, max_energy_jump=max(jumps), reflection=float(gap.max() / amplitude),

@@ -5,8 +5,9 @@ be traced whole. :func:`observe_adaptive` runs the chunks one by one as ``jvp``'
 program and lets the host switch on the primal state. The switch is piecewise constant in the
 parameters (where PD is, which wake is converted); the state transfer is linear in the fields
 (grid dofs kept, enriched rows carried or set from the jump across the crack), so the tangents
-cross it through the same map, and the acceleration after it is differentiated with the new
-operator. Memory does not grow with the number of steps.
+cross it through the same map, and the acceleration after it, recomputed by the next chunk's
+zero-size first step, is differentiated with the new operator. Memory does not grow with the
+number of steps.
 """
 
 from __future__ import annotations
@@ -22,7 +23,6 @@ from jaxpd.checks import require
 from jaxpd.run import Simulation
 from jaxpd.run.runner import _pieces, raise_for
 from jaxpd.solve import DirectAdjoint, simulate
-from jaxpd.solve.state import acceleration
 
 #: The parameters whose tangents :func:`observe_adaptive` carries: they live in the model's
 #: ``s_c`` and ``material`` only, which every model the division builds inherits.
@@ -31,9 +31,10 @@ ADAPTIVE_PARAMETERS = ("s_c", "G_c")
 
 @eqx.filter_jit
 def _chunk(model, state, model_t, state_t, scheme, dt, n_steps: int):
-    """``(state, state_t)`` after ``n_steps`` steps, with their tangents."""
-    return eqx.filter_jvp(lambda m, s: simulate(m, s, scheme, dt, n_steps=n_steps, adjoint=DirectAdjoint()).state,
-                          (model, state), (model_t, state_t))
+    """``(state, state_t)`` after ``n_steps`` steps (the first of size zero, as a run's chunks:
+    :func:`jaxpd.run`), with their tangents."""
+    return eqx.filter_jvp(lambda m, s: simulate(m, s, scheme, dt, n_steps=n_steps, adjoint=DirectAdjoint(),
+                                                restart=True).state, (model, state), (model_t, state_t))
 
 
 @eqx.filter_jit
@@ -42,12 +43,6 @@ def _observe(observable, model, state, model_t, state_t):
     if model_t is None:
         return observable(model, state), None
     return eqx.filter_jvp(observable, (model, state), (model_t, state_t))
-
-
-@eqx.filter_jit
-def _restart(model, u, history, t, model_t, u_t, history_t):
-    """``((a, history), (a_t, history_t))``: the acceleration on a new operator, with tangents."""
-    return eqx.filter_jvp(lambda m, d, h: acceleration(m, d, h, t), (model, u, history), (model_t, u_t, history_t))
 
 
 def _inherit(model, tangent):
@@ -103,22 +98,22 @@ def _stack(items):
 
 
 def _piece(sim: Simulation, n_steps: int, model, state, model_t, state_t):
-    """``(model, state, model_t, state_t)`` after ``n_steps`` steps and the switch that follows
-    them; ``model_t``, ``state_t`` None on a primal run (stepped as :func:`jaxpd.run` does)."""
+    """``(model, state, model_t, state_t)`` after the switch before a chunk (none before the
+    run's first) and the ``n_steps`` steps of the chunk, as :func:`jaxpd.run` takes them;
+    ``model_t``, ``state_t`` None on a primal run."""
     division = sim.adapt
+    if int(state.step) > 0:
+        new, moved = division.switch(model, state)
+        if new is not model and model_t is not None:
+            model_t = _inherit(new, model_t)
+            rows = division.transfer_rows
+            state_t = dataclasses.replace(state_t, u=(state_t.u[0], rows(state_t.u[0], state_t.u[1])),
+                                          v=(state_t.v[0], rows(state_t.v[0], state_t.v[1])))
+        model, state = new, moved
     if model_t is None:
         division.stepped(n_steps, model, state)
-        state = simulate(model, state, sim.scheme, sim.dt, n_steps=n_steps, adjoint=DirectAdjoint()).state
+        state = simulate(model, state, sim.scheme, sim.dt, n_steps=n_steps, adjoint=DirectAdjoint(), restart=True).state
     else:
         state, state_t = _chunk(model, state, model_t, state_t, sim.scheme, sim.dt, n_steps)
     raise_for(state.result, int(state.failed_step), sim)
-    new, moved = division.switch(model, state)
-    if new is model or model_t is None:
-        return new, moved, model_t, state_t
-    model_t = _inherit(new, model_t)
-    rows = division.transfer_rows
-    u_t = (state_t.u[0], rows(state_t.u[0], state_t.u[1]))
-    v_t = (state_t.v[0], rows(state_t.v[0], state_t.v[1]))
-    (a, bonds), (a_t, bonds_t) = _restart(new, moved.u, state.bonds, state.t, model_t, u_t, state_t.bonds)
-    return (new, dataclasses.replace(moved, a=a, bonds=bonds), model_t,
-            dataclasses.replace(state_t, u=u_t, v=v_t, a=a_t, bonds=bonds_t))
+    return model, state, model_t, state_t

@@ -284,17 +284,18 @@ def _loop(sim: Simulation, state: State, writer, dumps: dict, bonds: BondTable |
             chunk = min(sim.dump_every, sim.n_steps - done)
             chunk_start = time.perf_counter()
             for piece in _pieces(chunk, None if sim.adapt is None else sim.adapt.switch_every):
-                if sim.adapt is not None:
+                if sim.adapt is not None:  # a switch before every chunk but the run's first
+                    if int(state.step) > 0:
+                        model, state = sim.adapt.switch(model, state)
                     sim.adapt.stepped(piece, model, state)
-                solution = simulate(model, state, sim.scheme, sim.dt, n_steps=piece, adjoint=DirectAdjoint())
+                solution = simulate(model, state, sim.scheme, sim.dt, n_steps=piece, adjoint=DirectAdjoint(),
+                                    restart=sim.adapt is not None)
                 state = solution.state
                 if "krylov_iterations" in solution.stats:
                     its = to_host(solution.stats["krylov_iterations"])
                     krylov[:2] += (int(its.sum()), its.size)
                     krylov[2] = max(krylov[2], int(its.max()))
                 raise_for(solution.result, int(state.failed_step), sim)
-                if sim.adapt is not None:
-                    model, state = sim.adapt.switch(model, state)
             done += chunk
             dump(state)
             if bar is not None:
