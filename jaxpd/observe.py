@@ -19,6 +19,9 @@ from jaxpd.geometry import Lattice, Segment
 
 _EIGHT = np.ones((3, 3), bool)
 
+#: Ring nodes up to which :meth:`_Ring.one_piece` joins them pairwise instead of labelling a box.
+_RING_NODES = 256
+
 #: Damage at which a node counts as cracked (REFERENCE.md §7).
 TIP_THRESHOLD = 0.35
 
@@ -45,10 +48,10 @@ def _crack_set(damage, lattice, crack, threshold):
     dist = np.hypot(x - seed[0], y - seed[1])
     near_seed = cracked & (dist <= 1.5 * lattice.dx * np.sqrt(2))
     if not near_seed.any():
-        return np.zeros_like(cracked), dist
+        return np.zeros_like(cracked), dist, None
     labels, _ = ndimage.label(cracked, structure=_EIGHT)
     keep = np.unique(labels[near_seed])
-    return np.isin(labels, keep[keep > 0]), dist
+    return np.isin(labels, keep[keep > 0]), dist, labels
 
 
 def crack_nodes(damage: np.ndarray, lattice: Lattice, crack: Segment, *,
@@ -74,6 +77,51 @@ def _farthest(points_mask, dist, x, y):
     return np.array([x.ravel()[pick], y.ravel()[pick]])
 
 
+class _Ring:
+    """A quick test that the crack set ``cset`` ``(ny, nx)`` cut at a radius r from the seed
+    (distances ``dist``, m) is in one piece, for r above :attr:`safe`; ``pieces``: labels whose
+    classes are the set's pieces (8-connected), as :func:`_crack_set` found them.
+
+    ``safe`` is the largest over the pieces of each piece's least distance. Above it, every
+    piece of the set beyond r holds a node with a set neighbour inside r (follow its piece of
+    ``cset`` towards that piece's nodes inside r); so the cut is in one piece when those nodes
+    of the ring at r are. They are a few, so :meth:`one_piece` joins them pairwise (a long ring:
+    labels its box) instead of labelling everything beyond r."""
+
+    def __init__(self, cset: np.ndarray, dist: np.ndarray, pieces: np.ndarray):
+        self.rows, self.columns = np.nonzero(cset)
+        self.dist = dist[self.rows, self.columns]
+        inside = np.pad(np.where(cset, dist, np.inf), 1, constant_values=np.inf)
+        self.inner = np.full(len(self.rows), np.inf)  # the least distance among each node's set neighbours
+        for dj in (-1, 0, 1):
+            for di in (-1, 0, 1):
+                if dj or di:
+                    self.inner = np.minimum(self.inner, inside[1 + dj + self.rows, 1 + di + self.columns])
+        piece = pieces[self.rows, self.columns]
+        order = np.lexsort((self.dist, piece))
+        first = np.r_[True, piece[order][1:] != piece[order][:-1]]  # each piece's nearest node
+        self.safe = float(self.dist[order][first].max())
+
+    def one_piece(self, r: float) -> bool:
+        """Whether the set's nodes at least ``r`` (m) from the seed with a set neighbour nearer
+        than ``r`` are one 8-connected piece (some, and ``r`` above :attr:`safe`)."""
+        ring = (self.dist >= r) & (self.inner < r)
+        if r <= self.safe or not ring.any():
+            return False
+        rows, columns = self.rows[ring], self.columns[ring]
+        if len(rows) > _RING_NODES:  # a long ring: label its box
+            nodes = np.zeros((rows.max() - rows.min() + 1, columns.max() - columns.min() + 1), bool)
+            nodes[rows - rows.min(), columns - columns.min()] = True
+            return ndimage.label(nodes, structure=_EIGHT)[1] == 1
+        touch = (np.abs(rows[:, None] - rows[None]) <= 1) & (np.abs(columns[:, None] - columns[None]) <= 1)
+        reached = touch[0]
+        while True:  # grow the piece of the first node through its 8-neighbours in the ring
+            grown = touch[reached].any(axis=0)
+            if np.array_equal(grown, reached):
+                return bool(reached.all())
+            reached = grown
+
+
 def crack_state(
     damage: np.ndarray,
     lattice: Lattice,
@@ -88,13 +136,16 @@ def crack_state(
     the tip is the pre-crack's end.
     """
     x, y = lattice.coordinates()
-    cset, dist = _crack_set(np.asarray(damage), lattice, crack, threshold)
+    cset, dist, pieces = _crack_set(np.asarray(damage), lattice, crack, threshold)
     if not cset.any():
         return CrackState(tips=np.asarray([crack.end], float), branch_point=None)
     reach = dist[cset].max()
     farthest = np.where(cset, dist, -np.inf)
     row_reach, column_reach = farthest.max(axis=1), farthest.max(axis=0)
+    ring = _Ring(cset, dist, pieces)
     for r in np.arange(0.0, reach - min_branch_length + lattice.dx, lattice.dx):
+        if ring.one_piece(r):
+            continue  # the cut at r is in one piece: no branch there
         box = _box_of(row_reach >= r, column_reach >= r)  # the nodes beyond r, labelled in their box only
         outer = cset[box] & (dist[box] >= r)
         labels, n = ndimage.label(outer, structure=_EIGHT)

@@ -76,3 +76,48 @@ def test_mirror_asymmetry():
     assert mirror_asymmetry(np.zeros(LATTICE.shape)) == 0.0
     sym = field + field[::-1]
     assert mirror_asymmetry(sym) == 0.0 and mirror_asymmetry(field) == 1.0
+
+
+def _branch_point_by_labelling(damage, crack, threshold, min_branch_length):
+    """The branch point (m) by the definition: the middle of the crack set's nodes at the first
+    radius where the set beyond it falls into two pieces that each run on for
+    ``min_branch_length``, found by labelling everything beyond every radius; None if none."""
+    from scipy import ndimage
+
+    from jaxpd.observe import _crack_set
+
+    cset, dist, _ = _crack_set(damage, LATTICE, crack, threshold)
+    if not cset.any():
+        return None
+    for r in np.arange(0.0, dist[cset].max() - min_branch_length + DX, DX):
+        labels, n = ndimage.label(cset & (dist >= r), structure=np.ones((3, 3), bool))
+        ids = np.arange(1, n + 1)
+        if n >= 2 and np.sum(np.asarray(ndimage.maximum(dist, labels, ids)) - r >= min_branch_length) >= 2:
+            ring = cset & (np.abs(dist - r) <= 0.75 * DX)
+            return np.array([X[ring].mean(), Y[ring].mean()])
+    return None
+
+
+def test_branch_search_skips_only_cuts_in_one_piece():
+    """The branch search skips the radii whose ring of nodes next to the part inside is in one
+    piece (jaxpd.observe._Ring): on random branched, rough and broken cracks it finds the branch
+    point that labelling every radius finds, or none where that finds none."""
+    rng = np.random.default_rng(3)
+    found = 0
+    for _ in range(40):
+        field = _straight(rng.uniform(5e-3, 25e-3))
+        stem = 50.5e-3 + (field[20] >= 0.35).sum() * DX
+        for sign in (1, -1)[: rng.integers(1, 3)]:
+            angle = np.radians(rng.uniform(10, 60))
+            end = (stem + 20e-3 * np.cos(angle), 20.5e-3 + sign * rng.uniform(5e-3, 19e-3) * np.sin(angle) / 0.5)
+            _line(field, (stem, 20.5e-3), np.clip(end, 0, [99e-3, 39e-3]))
+        field[rng.random(field.shape) < 0.02] = 1.0  # stray damage, some of it on the crack's edges
+        field[rng.random(field.shape) < 0.01] = 0.0  # and gaps in it
+        for length in (2e-3, 5e-3):
+            expected = _branch_point_by_labelling(field, NOTCH, 0.35, length)
+            state = jaxpd.crack_state(field, LATTICE, NOTCH, min_branch_length=length)
+            assert (state.branch_point is None) == (expected is None)
+            if expected is not None:
+                np.testing.assert_array_equal(state.branch_point, expected)
+                found += 1
+    assert found >= 20
