@@ -96,11 +96,11 @@ def _centred(damage: np.ndarray, lattice: Lattice, seed: Segment, tip: np.ndarra
     """``(2,)`` (m): the middle of the cracked nodes (φ ≥ the tip threshold in ``damage`` ``(ny, nx)``)
     ahead of the ``seed`` pre-crack, within ``reach`` (m, less than the gap between two branches'
     tips) of ``tip`` ``(2,)`` (m), that are as far from the seed's end as it is."""
-    xy = lattice.points()
+    xy = lattice.points()[damage.ravel() >= TIP_THRESHOLD]  # the cracked nodes, in lattice order
     end = np.asarray(seed.end, float)
     distance = np.hypot(*(tip - end))
     far = np.abs(np.hypot(*(xy - end).T) - distance) <= 1e-9 * max(distance, lattice.dx)
     ahead = (xy - end) @ (end - np.asarray(seed.start, float)) > 0
     near = np.hypot(*(xy - tip).T) <= reach
-    ties = xy[far & ahead & near & (damage.ravel() >= TIP_THRESHOLD)]
+    ties = xy[far & ahead & near]
     return ties.mean(axis=0) if len(ties) else np.asarray(tip, float)
