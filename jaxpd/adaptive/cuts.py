@@ -83,27 +83,27 @@ class PathLayout(EnrichmentLayout):
     piece_path: np.ndarray = None
 
     @functools.cached_property
-    def corner_rows(self) -> np.ndarray:
-        """``(n_e, 4)`` int: the Heaviside row of each cut element's corners (element order as
-        ``elements``, corners as :func:`~jaxpd.xfem.basis.element_nodes`): the row of the
-        piece's path and the corner's node."""
+    def corner_nodes(self) -> np.ndarray:
+        """``(n_e, 4)`` int: each cut element's corner nodes (element order as ``elements``,
+        corners as :func:`~jaxpd.xfem.basis.element_nodes`)."""
         j, i = self.elements.T
-        nodes = element_nodes(self, j, i).T.reshape(-1, 4)
+        return element_nodes(self, j, i).T.reshape(-1, 4)
+
+    @functools.cached_property
+    def corner_rows(self) -> np.ndarray:
+        """``(n_e, 4)`` int: the Heaviside row of each cut element's corners (as
+        :attr:`corner_nodes`): the row of the piece's path and the corner's node."""
         n = self.lattice.n_nodes
-        keys = np.asarray(self.dof_crack) * n + np.asarray(self.dof_node)
-        order = np.argsort(keys, kind="stable")
-        wanted = self.piece_path[self.element_crack][:, None] * n + nodes
-        at = order[np.minimum(np.searchsorted(keys, wanted, sorter=order), max(len(keys) - 1, 0))]
-        require(bool(np.all(keys[at] == wanted)), "a cut element's node has no Heaviside row of its path")
+        wanted = self.piece_path[self.element_crack][:, None] * n + self.corner_nodes
+        at, found = key_positions(np.asarray(self.dof_crack) * n + np.asarray(self.dof_node), wanted)
+        require(bool(np.all(found)), "a cut element's node has no Heaviside row of its path")
         return at
 
     @functools.cached_property
     def heaviside_row(self) -> dict[tuple[int, int], int]:
         """``(piece, node) → row`` of the Heaviside rows (the row of the piece's path and node)."""
-        j, i = self.elements.T
-        nodes = element_nodes(self, j, i).T.reshape(-1, 4)
         pieces = np.repeat(self.element_crack, 4)
-        return dict(zip(zip(pieces.tolist(), nodes.ravel().tolist()), self.corner_rows.ravel().tolist()))
+        return dict(zip(zip(pieces.tolist(), self.corner_nodes.ravel().tolist()), self.corner_rows.ravel().tolist()))
 
     @functools.cached_property
     def first_piece(self) -> np.ndarray:
@@ -113,6 +113,17 @@ class PathLayout(EnrichmentLayout):
         rows, at = np.unique(self.corner_rows.ravel(), return_index=True)  # each row's first corner
         first[rows] = np.repeat(self.element_crack, 4)[at]
         return first
+
+
+def key_positions(keys: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(at, found)``, each shaped as ``wanted``: the index in ``keys`` (1-D int, no value twice)
+    of each wanted value, and whether it is there (where it is not, ``at`` means nothing)."""
+    wanted = np.asarray(wanted)
+    if not len(keys):
+        return np.zeros(wanted.shape, int), np.zeros(wanted.shape, bool)
+    order = np.argsort(keys, kind="stable")
+    at = order[np.minimum(np.searchsorted(keys, wanted, sorter=order), len(keys) - 1)]
+    return at, keys[at] == wanted
 
 
 def path_layout(lattice: Lattice, element_mask: np.ndarray, pieces) -> PathLayout:

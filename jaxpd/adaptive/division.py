@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxpd.adaptive.cuts import fit_plane, jump_dofs, path_layout
+from jaxpd.adaptive.cuts import fit_plane, jump_dofs, key_positions, path_layout
 from jaxpd.adaptive.model import AdaptiveModel
 from jaxpd.adaptive.region import mark_disc, pack_windows, pd_region
 from jaxpd.adaptive.tracks import CrackTracks
@@ -374,7 +374,7 @@ class AdaptiveDivision:
         if sides is None:
             sides = self._bonds(model.pd_window()[0], state.bonds)[1]
         before = to_host(state.u[0])
-        state, fresh = self._carry(new, layout, state, sides)
+        state, fresh = self._carry(layout, state, sides)
         if fresh:
             facts["opening_gap"] = self._opening_gap(layout, before, to_host(state.u[1]), sides, fresh)
         self.events.append(dict(step=int(state.step), time_s=float(state.t), to_pd=int((pd & ~old).sum()),
@@ -458,14 +458,12 @@ class AdaptiveDivision:
         n = self.lattice.n_nodes
         order = np.argsort(moved, kind="stable")  # the paths' own rows first
         keys, first = np.unique(ident[order] * n + node[order], return_index=True)  # first of each key
-        wanted = np.asarray(layout.dof_crack) * n + np.asarray(layout.dof_node)
-        at = np.minimum(np.searchsorted(keys, wanted), max(len(keys) - 1, 0))
-        found = keys[at] == wanted if len(keys) else np.zeros(len(wanted), bool)
+        at, found = key_positions(keys, np.asarray(layout.dof_crack) * n + np.asarray(layout.dof_node))
         source = order[first[at[found]]]
         return np.flatnonzero(found), source, sign[source]
 
-    def _carry(self, new: AdaptiveModel, layout, state, sides):
-        """``(state, fresh)``: ``state`` on the new model, grid dofs as they are, enriched rows by
+    def _carry(self, layout, state, sides):
+        """``(state, fresh)``: ``state`` on the new ``layout``, grid dofs as they are, enriched rows by
         (path, node) (those of a path that joined another under its new id, negated if it turned
         round; the surviving path's own row first), the jump of the field across the crack
         (``sides``) on the ``fresh`` rows (new ones); the acceleration and the bond history as
