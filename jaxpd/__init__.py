@@ -27,6 +27,7 @@ from jaxpd.cases import inclined_crack as inclined_crack
 from jaxpd.adaptive import AdaptiveDivision as AdaptiveDivision
 from jaxpd.adaptive import AdaptiveModel as AdaptiveModel
 from jaxpd.adaptive import AdaptiveOptions as AdaptiveOptions
+from jaxpd.adaptive import SlotHistory as SlotHistory
 from jaxpd.cases import kalthoff_winkler as kalthoff_winkler
 from jaxpd.cases import m_study as m_study
 from jaxpd.cases import parameter_study as parameter_study

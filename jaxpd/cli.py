@@ -250,7 +250,7 @@ def _print_summary(summary: dict, as_json: bool) -> None:
     if "adaptive" in rows:
         adaptive = rows["adaptive"]
         rows["adaptive"] = (f"{len(adaptive['switches'])} switches, mean PD fraction {adaptive['mean_pd_fraction']:.3f}, "
-                            f"{adaptive['windows']} windows of {adaptive['window_nodes']} nodes, "
+                            f"room for {adaptive['pd_capacity']} PD nodes, "
                             f"{adaptive['stepping_programs']} compiled stepping programs")
     width = max(map(len, rows), default=0)
     for key, value in rows.items():

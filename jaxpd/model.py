@@ -153,8 +153,13 @@ class AbstractModel(eqx.Module):
 
     def pd_window(self):
         """``(force, (row, column))``: the :class:`~jaxpd.pd.PDForce` of the model's bonds and the
-        lattice node where its window starts (its history is the model's); None without bonds."""
+        lattice node where its window starts (its history: :meth:`bond_history`); None without bonds."""
         return None
+
+    def bond_history(self, history):
+        """The model's bond ``history`` as :meth:`pd_window`'s force reads it (the history itself,
+        unless the model keeps its bonds in another layout while it steps)."""
+        return history
 
     def overflow(self) -> jnp.ndarray:
         """Whether a fixed-capacity table of the model was too small (entries were dropped)."""

@@ -6,7 +6,7 @@ Prints one JSON object. Per model: ``whole_s``, the wall of building and running
 run: compiles, switches and dumps included); ``steps_ms``, the median over ``--repeats`` of the
 wall per step of ``--steps`` steps of the compiled loop from the run's final state (the adaptive
 model with its final region); the final tips and branch point (mm). The adaptive entry adds its
-switches, the mean PD fraction of the lattice over the run's steps and the number of windows.
+switches, the mean PD fraction of the lattice over the run's steps and the PD capacity (nodes).
 Ratios (pure PD over the others, and coupled over adaptive for the whole run; above 1: the
 other is faster) are of numbers measured in this one process.
 """
@@ -58,7 +58,7 @@ def main() -> None:
         if sim.adapt is not None:
             report = sim.adapt.report()
             facts.update(switches=len(report["switches"]), mean_pd_fraction=report["mean_pd_fraction"],
-                         windows=report["windows"], window_nodes=report["window_nodes"])
+                         pd_capacity=report["pd_capacity"])
         out[kind] = facts
     for kind in ("coupled", "adaptive"):
         out[f"pd_over_{kind}"] = dict(whole=out["pd"]["whole_s"] / out[kind]["whole_s"],

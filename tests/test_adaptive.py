@@ -1,5 +1,5 @@
 """The adaptive XFE/PD division (jaxpd.adaptive): its jitted model against the static coupled
-model, the wake read off the bonds, the state transfer, the windows, switches without fracture,
+model, the wake read off the bonds, the state transfer, the PD slots, switches without fracture,
 and switching runs against pure PD."""
 
 import jax
@@ -12,7 +12,8 @@ from jaxpd import plot
 from jaxpd.adaptive.cuts import NODE_CLEARANCE, jump_dofs, path_layout, rasterise
 from jaxpd.adaptive.division import AdaptiveOptions, _nearest
 from jaxpd.adaptive.edges import BondGraph
-from jaxpd.adaptive.region import dilated, disc, pack_windows
+from jaxpd.adaptive.region import dilated, disc
+from jaxpd.adaptive.slots import SlotHistory, build_slots, pass_sizes, slot_forces
 from jaxpd.adaptive.tracks import _centred
 from jaxpd.adaptive.verify import switch_consistency
 from jaxpd.adaptive.wake import Wake
@@ -22,6 +23,7 @@ from jaxpd.grad.calibration import calibrate, synthetic_target, tip_history
 from jaxpd.materials import duran50, micromodulus
 from jaxpd.pd.bonds import build_family
 from jaxpd.pd.breaking import SigmoidBreaking, StraightThroughBreaking
+from jaxpd.pd.force import PDForce
 from jaxpd.solve import simulate
 
 
@@ -31,10 +33,10 @@ def _problem(dtype="float32", **adaptive):
 
 
 def test_paper_region_gives_the_coupled_model(x64):
-    """With the paper's region (PD at x >= 46 mm) in one window, the adaptive model's masses,
-    region ids and the damage of PD nodes are exactly the static coupled model's, and its force
-    equal to round-off (the window loop skips empty windows, so XLA sums in another order)."""
-    problem, adaptive = _problem("float64", window=1000, windows=1, lattice_stiffness=False)
+    """With the paper's region (PD at x >= 46 mm), the adaptive model's masses, region ids and
+    the damage of PD nodes are exactly the static coupled model's, and its force equal to
+    round-off (the same sums in the same order, from programs XLA compiles apart)."""
+    problem, adaptive = _problem("float64", pd_capacity=20_000, lattice_stiffness=False)
     coupled = jaxpd.discretise(problem)
     sim = jaxpd.discretise(adaptive)
     x, _ = sim.lattice.coordinates()
@@ -42,14 +44,15 @@ def test_paper_region_gives_the_coupled_model(x64):
     assert np.array_equal(model.region(), coupled.model.region())
     u = np.random.default_rng(1).standard_normal((2,) + sim.lattice.shape) * 1e-6
     f_coupled, _ = coupled.model.internal_force(coupled.model.grid_dofs(jnp.asarray(u)), coupled.state.bonds)
-    f_adaptive, _ = model.internal_force(model.grid_dofs(jnp.asarray(u)), sim.state.bonds)
+    history = model.slotted(sim.model.bond_history(sim.state.bonds))  # the first region's history, re-slotted
+    f_adaptive, _ = model.internal_force(model.grid_dofs(jnp.asarray(u)), history)
     f_coupled = np.concatenate([f_coupled[0], f_coupled[1]], axis=-1)
     np.testing.assert_allclose(f_adaptive[0], f_coupled, rtol=0, atol=1e-13 * np.abs(f_coupled).max())
     np.testing.assert_array_equal(np.concatenate([coupled.model.mass[0], coupled.model.mass[1]], axis=-1),
                                   model.mass[0])
     pd = x >= 46e-3  # XFE nodes keep their damage in the adaptive model (0 in the coupled one)
     np.testing.assert_array_equal(np.asarray(coupled.model.damage(coupled.state.bonds))[pd],
-                                  np.asarray(model.damage(sim.state.bonds))[pd])
+                                  np.asarray(model.damage(history))[pd])
 
 
 def test_rasterised_path_runs_edge_to_edge_clear_of_nodes():
@@ -264,17 +267,57 @@ def test_tied_tips_are_centred():
     np.testing.assert_allclose(tip, (12.5, 5.0))
 
 
-def test_windows_hold_their_nodes_and_refuse_too_many():
-    pd = np.zeros((60, 100), bool)
-    pd[5:15, 5:15] = pd[40:50, 80:90] = True
-    placed = pack_windows(pd, (20, 20), 2, 3)
-    assert len(placed) == 2
-    for (r0, c0), own in placed:
-        rows, cols = np.nonzero(own)
-        assert r0 <= rows.min() - 3 and rows.max() + 3 < r0 + 20 and c0 <= cols.min() - 3 and cols.max() + 3 < c0 + 20
-    assert np.array_equal(placed[0][1] | placed[1][1], pd)
-    with pytest.raises(ValueError, match="raise windows"):
-        pack_windows(pd, (20, 20), 1, 3)
+def test_slots_give_the_pd_nodes_the_whole_lattice_force(x64):
+    """The slots' bond forces are the whole lattice's on the PD nodes (rows = the PD mask) and zero
+    elsewhere, at a random displacement that breaks bonds (a pre-crack, no-fail nodes, a hole),
+    for every pass size; the history changes exactly where the whole lattice's does at a bond
+    with a PD end, and nowhere else; held fixed, the force is the frozen one. A region too big
+    for the capacity is refused, naming the option."""
+    lattice = Lattice(nx=37, ny=23, dx=1.0, thickness=1.0)
+    body = np.ones(lattice.shape, bool)
+    body[10:13, 20:24] = False
+    no_fail = np.zeros(lattice.shape, bool)
+    no_fail[:, :2] = True
+    family, alive = build_family(lattice, 3.0, 1.0, cracks=(Segment((0.0, 11.0), (15.0, 11.0)),), no_fail=no_fail,
+                                 exists=body, dtype=jnp.float64)
+    rng = np.random.default_rng(3)
+    for n_pd in (40, 300, 600):
+        pd = np.zeros(lattice.n_nodes, bool)
+        pd[rng.choice(lattice.n_nodes, n_pd, replace=False)] = True
+        pd = pd.reshape(lattice.shape) & body
+        whole = PDForce(bonds=family, s_c=jnp.asarray(0.02), horizon=jnp.asarray(3.0), rows=jnp.asarray(pd, float))
+        u = jnp.asarray(rng.standard_normal((2,) + lattice.shape) * 0.02)
+        history = jnp.asarray(alive)
+        f_ref, h_ref = whole(u, history)
+        nodes, partners, stores, breakable, size = build_slots(pd, np.asarray(family.family),
+                                                               np.asarray(family.breakable), family.offsets,
+                                                               family.halo, 640)
+        assert pass_sizes(640)[size] >= pd.sum() and (size == 0 or pass_sizes(640)[size - 1] < pd.sum())
+        slots = jax.device_put((nodes, partners, breakable))
+        start = SlotHistory.of(history, jnp.asarray(stores), False)
+        f, h_slots = slot_forces(whole, u, start.slots, slots, size, update=True)
+        h = SlotHistory(history, h_slots).merged(jnp.asarray(stores))
+        np.testing.assert_allclose(f, f_ref, rtol=0, atol=1e-13 * float(jnp.abs(f_ref).max()))
+        assert np.all(np.asarray(f)[:, ~pd] == 0)
+        changed, changed_ref = np.asarray(h != history), np.asarray(h_ref != history)
+        assert changed.any() and np.array_equal(changed, changed_ref & _pd_end(pd, family))
+        frozen, same = slot_forces(whole, u, h_slots, slots, size, update=False)
+        assert np.array_equal(same, h_slots)
+        np.testing.assert_allclose(frozen, whole.frozen(u, h), rtol=0, atol=1e-13 * float(jnp.abs(f_ref).max()))
+    with pytest.raises(ValueError, match="raise pd_capacity"):
+        build_slots(np.ones(lattice.shape, bool), np.asarray(family.family), np.asarray(family.breakable),
+                    family.offsets, family.halo, 640)
+
+
+def _pd_end(pd: np.ndarray, family) -> np.ndarray:
+    """``(n_off, ny+2P, nx+2P)`` bool: the bonds (at their storage node) with an end in ``pd``."""
+    p = family.halo
+    ext = np.pad(pd, p)
+    out = []
+    for di, dj in family.offsets:
+        partner = np.pad(pd, 2 * p)[p + dj:p + dj + ext.shape[0], p + di:p + di + ext.shape[1]]
+        out.append(ext | partner)
+    return np.stack(out)
 
 
 def test_built_in_cases_run_adaptive():
@@ -298,8 +341,8 @@ def test_built_in_cases_run_adaptive():
 def test_options_are_checked():
     with pytest.raises(ValueError, match="margin"):
         AdaptiveOptions(margin=-1.0)
-    with pytest.raises(ValueError, match="windows"):
-        AdaptiveOptions(windows=0)
+    with pytest.raises(ValueError, match="pd_capacity"):
+        AdaptiveOptions(pd_capacity=0)
     with pytest.raises(ValueError, match="lattice_stiffness must be true or false"):
         AdaptiveOptions(lattice_stiffness=1)
     _, adaptive = _problem()
@@ -329,24 +372,6 @@ def test_switching_run_keeps_one_program_and_never_restores_a_bond(tmp_path):
     assert not np.array_equal(data.regions[0], data.regions[-1])
     ax = plot.damage_map(data, dump=len(data.times) // 2).axes[0]
     assert ax.collections and len(ax.texts) >= 2  # the dump's zones outlined and labelled
-
-
-@pytest.mark.slow
-def test_the_window_layout_moves_no_result():
-    """The windows only share the PD nodes out for evaluation (each node's force is its own bonds'
-    sum, in one window): 16 windows of 40 nodes give case 1 (float32, 30 µs) the same damage,
-    displacements and switches as the default 8 windows."""
-    problem, _ = _problem()
-    runs = []
-    for options in ({}, {"windows": 16, "window": 40}):
-        adaptive = problem.replace(model={"kind": "adaptive", "adaptive": options}, time={"t_end": 30e-6})
-        sim = jaxpd.discretise(adaptive)
-        runs.append((jaxpd.run(sim, progress=False), sim.adapt))
-    (first, division), (second, other) = runs
-    assert other.window_shape == (40, 40) != division.window_shape and int(other.model.n_active) > 1
-    np.testing.assert_array_equal(first.damage, second.damage)
-    np.testing.assert_array_equal(first.displacement, second.displacement)
-    assert division.events and [e["n_pd_nodes"] for e in division.events] == [e["n_pd_nodes"] for e in other.events]
 
 
 @pytest.mark.slow

@@ -3,3 +3,4 @@
 from jaxpd.adaptive.division import AdaptiveDivision as AdaptiveDivision
 from jaxpd.adaptive.division import AdaptiveOptions as AdaptiveOptions
 from jaxpd.adaptive.model import AdaptiveModel as AdaptiveModel
+from jaxpd.adaptive.slots import SlotHistory as SlotHistory

@@ -12,7 +12,7 @@ chunk runs the same compiled program. The state is carried over:
   displacement and velocity, and the Heaviside rows of newly cut elements get the jump across
   the path (:func:`~jaxpd.adaptive.cuts.jump_dofs`), so the opening is kept; rows that already
   existed keep their values; bonds are never restored;
-* the acceleration (and the breaking of the bonds the new windows hold) is left to the next
+* the acceleration (and the breaking of the new PD nodes' bonds) is left to the next
   chunk: its first step, of size zero, recomputes them with the new operator
   (:func:`~jaxpd.solve.simulate` with ``restart=True``), in the same compiled program.
 
@@ -33,7 +33,8 @@ import numpy as np
 
 from jaxpd.adaptive.cuts import fit_plane, jump_dofs, key_positions, path_layout
 from jaxpd.adaptive.model import AdaptiveModel
-from jaxpd.adaptive.region import mark_disc, pack_windows, pd_region
+from jaxpd.adaptive.region import mark_disc, pd_region
+from jaxpd.adaptive.slots import SlotHistory, build_slots, moved_history
 from jaxpd.adaptive.tracks import CrackTracks
 from jaxpd.adaptive.edges import BondGraph
 from jaxpd.adaptive.wake import Wake
@@ -60,8 +61,9 @@ class AdaptiveOptions:
     - ``margin``: PD radius around each tip (default 3 δ); ``wake``: elements farther than this
       from every tip go back to XFE (default ``margin`` + 2 δ); ``tube``: PD radius around the
       cracked nodes the converted wake does not hold (default δ).
-    - ``windows``: PD windows (default 8: the tips of branched cracks, junctions, stray damage); ``window``: nodes per
-      side of each (default: what one tip needs, ``(2 margin + wake)/Δx`` plus the horizon).
+    - ``pd_capacity``: PD nodes the model can hold (default: two squares of what one tip needs,
+      ``(2 margin + wake)/Δx`` plus the horizon on a side: the tips of branched cracks, junctions,
+      stray damage).
     - ``switch_every``: steps between switches (default: the dump interval / 4).
     - ``element_capacity``: Heaviside-enriched elements the model can hold (default: twice the
       lattice's rows plus columns, plus the pre-cracks').
@@ -74,8 +76,7 @@ class AdaptiveOptions:
     margin: float | None = None
     wake: float | None = None
     tube: float | None = None
-    windows: int = 8
-    window: int | None = None
+    pd_capacity: int | None = None
     switch_every: int | None = None
     element_capacity: int | None = None
     lattice_stiffness: bool = True
@@ -84,7 +85,7 @@ class AdaptiveOptions:
         for name in ("margin", "wake", "tube"):
             if getattr(self, name) is not None:
                 require_positive(name, getattr(self, name), "m")
-        for name in ("windows", "window", "switch_every", "element_capacity"):
+        for name in ("pd_capacity", "switch_every", "element_capacity"):
             value = getattr(self, name)
             require(value is None or (isinstance(value, int) and value >= 1),
                     f"{name} must be an integer >= 1, got {value!r}")
@@ -118,12 +119,7 @@ def _bond_state(force: PDForce, history):
     return force.damage(history), force.weights(history) >= 0.5
 
 
-def _shifted(a: np.ndarray, offsets, reach: int) -> np.ndarray:
-    """``(n_off, *a.shape)``: ``out[n, J, I] = a[J + dj, I + di]`` for each offset ``(di, dj)``
-    (at most ``reach`` nodes each way), False outside ``a``."""
-    ny, nx = a.shape
-    padded = np.pad(a, reach)
-    return np.stack([padded[reach + dj:reach + dj + ny, reach + di:reach + di + nx] for di, dj in offsets])
+_lattice_history = jax.jit(SlotHistory.merged)
 
 
 def _nearest(x: np.ndarray, y: np.ndarray, nodes: np.ndarray, point: np.ndarray, guess: float) -> float:
@@ -170,9 +166,8 @@ class AdaptiveDivision:
         self.family = family
         self._family, self._breakable = np.asarray(family.family), np.asarray(family.breakable)
         p = family.halo
-        side = options.window or int(math.ceil((2 * margin + self.wake_radius) / dx)) + 2 * p + 4
-        self.window_shape = (min(side, lattice.ny), min(side, lattice.nx))
-        self.n_windows = options.windows
+        side = int(math.ceil((2 * margin + self.wake_radius) / dx)) + 2 * p + 4
+        self.pd_capacity = options.pd_capacity or 2 * min(side, lattice.ny) * min(side, lattice.nx)
         self.s_c = jnp.asarray(critical_stretch(material, horizon) if s_c is None else s_c, self.dtype)
         self.wake = Wake(lattice)
         for c in cracks:
@@ -195,17 +190,19 @@ class AdaptiveDivision:
                                                                        material.thickness, True), self.dtype)
         self._mass = jax.jit(lumped_mass)
         self._elements: dict = {}  # Heaviside element stiffness and mass, kept over switches
-        history = rule.initial(alive, self.dtype)
-        self.history0 = history
         whole = PDForce(bonds=family, s_c=self.s_c, horizon=jnp.asarray(self.horizon, self.dtype),
                         rows=jnp.ones(lattice.shape, self.dtype), rule=rule)
-        self.pd, _, _ = self._divide(whole, history)
+        lattice_history = rule.initial(alive, self.dtype)
+        self.pd, _, _ = self._divide(whole, lattice_history)
         self.model, self.layout = self._assemble(self.pd, critical_dt=np.asarray(0.0))
         self.wake.renamed.clear()  # the first layout has every path under its final id
-        self.model = dataclasses.replace(self.model, critical_dt=np.asarray(self._stable_dt(self.model, history)))
+        self.history0 = self.model.slotted(lattice_history)
+        stable_dt = self._stable_dt(self.model, self.history0)
+        self.model = dataclasses.replace(self.model, critical_dt=np.asarray(stable_dt))
         self.events: list[dict] = []
         self._first_pd, self._last_step, self._end_step = int(self.pd.sum()), 0, 0
-        self.transfer_rows, self._programs = None, set()
+        self.transfer_rows = self.transfer_bonds = None
+        self._programs = set()
         self._snapshot(self.model)
 
     def stepped(self, n_steps: int, model: AdaptiveModel, state) -> None:
@@ -249,7 +246,8 @@ class AdaptiveDivision:
                 "changed (not E or the loads)")
         self.wake, self.tracks, self.pd, self.layout = copy.deepcopy(wake), copy.deepcopy(tracks), pd, layout
         self.s_c, self.material, self.rule = model.s_c, model.material, model.rule
-        self.model, self.events, self.transfer_rows, self._programs = model, [], None, set()
+        self.model, self.events, self._programs = model, [], set()
+        self.transfer_rows = self.transfer_bonds = None
         self._last_step = self._end_step = 0
         return model
 
@@ -285,32 +283,6 @@ class AdaptiveDivision:
                        tube=self.tube, junction_radius=self.junction_radius)
         return pd, converted, sides
 
-    def _windows(self, pd: np.ndarray):
-        """``(origins (K, 2), family, breakable (K, n_off, Hw+2P, Ww+2P), rows (K, Hw, Ww), n_active)``
-        host arrays; the windows that hold PD nodes come first, ``n_active`` of them."""
-        b = self.family
-        p = b.halo
-        hw, ww = self.window_shape
-        lat = self.lattice
-        tips = (self.tracks.tips - lat.origin) / lat.dx - 0.5
-        placed = pack_windows(pd, self.window_shape, self.n_windows, p, anchors=tips[:, ::-1])
-        k = self.n_windows
-        origins = np.zeros((k, 2), np.int32)
-        family = np.zeros((k, b.n_offsets, hw + 2 * p, ww + 2 * p), bool)
-        breakable = np.zeros_like(family)
-        rows = np.zeros((k, hw, ww))
-        inside = np.zeros((hw + 2 * p, ww + 2 * p), bool)
-        inside[p:p + hw, p:p + ww] = True
-        both_inside = inside & _shifted(inside, b.offsets, p)  # (n_off, Hw+2P, Ww+2P): the bonds a window holds
-        for w, ((r0, c0), own) in enumerate(placed):
-            origins[w] = (r0, c0)
-            own_ext = np.pad(own, p)[r0:r0 + hw + 2 * p, c0:c0 + ww + 2 * p]
-            rows[w] = own[r0:r0 + hw, c0:c0 + ww]
-            box = (slice(None), slice(r0, r0 + hw + 2 * p), slice(c0, c0 + ww + 2 * p))
-            family[w] = self._family[box] & both_inside & (own_ext | _shifted(own_ext, b.offsets, p))
-            breakable[w] = family[w] & self._breakable[box]
-        return origins, family, breakable, rows, len(placed)
-
     def _assemble(self, pd: np.ndarray, critical_dt):
         """``(model, layout)`` for the PD nodes ``pd`` ``(ny, nx)`` and the converted wake."""
         lat = self.lattice
@@ -327,18 +299,19 @@ class AdaptiveDivision:
         xfe_rows = jax.device_put(xfe_nodes.astype(self.dtype))
         m_u, m_a = (np.asarray(m) for m in self._mass(self.material, lat.dx, enrichment, xfe_rows))
         grid_mass = np.where(xfe_nodes, m_u, float(self.material.rho) * lat.volume)
-        origins, family, breakable, rows, n_active = self._windows(pd)
+        *slots, slot_pass = build_slots(pd, self._family, self._breakable, self.family.offsets, self.family.halo,
+                                        self.pd_capacity)
         coupling = elements & element_corners(pd).any(axis=0)
         kinds = region_kinds(pd, xfe_nodes, coupling, bonded_to(xfe_nodes, self.family.offsets))
         mass = (np.broadcast_to(grid_mass, (2,) + lat.shape).astype(self.dtype),
                 np.broadcast_to(m_a[:, None], (self.dof_capacity, 2)).astype(self.dtype))
-        arrays = jax.device_put((origins, np.asarray(n_active, np.int32), family, breakable, rows.astype(self.dtype),
-                                 kinds, mass, np.asarray(self.horizon, self.dtype)))  # one transfer
-        origins, n_active, family, breakable, rows, kinds, mass, horizon = arrays
+        arrays = jax.device_put((slots, np.asarray(slot_pass, np.int32), kinds, mass,
+                                 np.asarray(self.horizon, self.dtype)))  # one transfer
+        (nodes, partners, stores, breakable), slot_pass, kinds, mass, horizon = arrays
         schedule = getattr(getattr(self, "model", None), "schedule", None)
         model = AdaptiveModel(
-            material=self.material, bonds=self.family, s_c=self.s_c, horizon=horizon, window_shape=self.window_shape,
-            origins=origins, n_active=n_active, window_family=family, window_breakable=breakable, window_rows=rows,
+            material=self.material, bonds=self.family, s_c=self.s_c, horizon=horizon, slot_nodes=nodes,
+            slot_partners=partners, slot_stores=stores, slot_breakable=breakable, slot_pass=slot_pass,
             xfe_rows=xfe_rows, element_stiffness=self.k_e, enrichment=enrichment, kinds=kinds, mass=mass,
             load=self.load, free=self.free, velocity=self.velocity, critical_dt=critical_dt, rule=self.rule,
             schedule=schedule)
@@ -349,7 +322,8 @@ class AdaptiveDivision:
         pd_dt = self.family.stable_dt(float(self.material.rho) * self.lattice.volume)
         rng = np.random.default_rng(0)
         x0 = tuple(jnp.asarray(rng.standard_normal(m.shape), self.dtype) for m in model.mass)
-        power = float(model_critical_dt(model, history, x0, 200))
+        fixed = dataclasses.replace(model, fixed_pass=int(model.slot_pass))  # one pass to compile
+        power = float(model_critical_dt(fixed, history, x0, 200))
         return min(pd_dt, 0.95 * power)
 
     # -- switching ------------------------------------------------------------------------------
@@ -358,7 +332,7 @@ class AdaptiveDivision:
         region stays, else the rebuilt model and the carried-over state (module docstring)."""
         old = self.pd
         self._last_step = int(state.step)
-        pd, converted, sides = self._divide(model.pd_window()[0], state.bonds)
+        pd, converted, sides = self._divide(model.pd_window()[0], _lattice_history(state.bonds, model.slot_stores))
         if not converted and np.array_equal(pd, old):
             return model, state
         return self.move(model, state, pd, sides, tip_clearance_m=self._clearance(old))
@@ -372,9 +346,9 @@ class AdaptiveDivision:
         old = self.pd
         new, layout = self._assemble(pd, model.critical_dt)
         if sides is None:
-            sides = self._bonds(model.pd_window()[0], state.bonds)[1]
+            sides = self._bonds(model.pd_window()[0], _lattice_history(state.bonds, model.slot_stores))[1]
         before = to_host(state.u[0])
-        state, fresh = self._carry(layout, state, sides)
+        state, fresh = self._carry(layout, state, sides, model, new)
         if fresh:
             facts["opening_gap"] = self._opening_gap(layout, before, to_host(state.u[1]), sides, fresh)
         self.events.append(dict(step=int(state.step), time_s=float(state.t), to_pd=int((pd & ~old).sum()),
@@ -387,14 +361,14 @@ class AdaptiveDivision:
         """JSON-ready facts of the run so far: every switch (step, time, nodes that turned PD and
         XFE, PD nodes, cut elements, tip clearance to the old region's edge in m, the opening gap
         of the pieces it converted, :meth:`_opening_gap`), the mean PD fraction of the lattice
-        over the steps, the window layout, the smallest clearance, the largest opening gap and
+        over the steps, the PD capacity, the smallest clearance, the largest opening gap and
         the number of compiled stepping programs (:meth:`stepped`)."""
         steps = [0] + [e["step"] for e in self.events] + [max(self._end_step, *(e["step"] for e in self.events), 0)]
         counts = [self._first_pd] + [e["n_pd_nodes"] for e in self.events]
         held = np.diff(steps)
         mean = float(np.dot(held, counts) / held.sum()) if held.sum() else float(counts[-1])
-        return dict(switches=self.events, mean_pd_fraction=mean / self.lattice.n_nodes, windows=self.n_windows,
-                    window_nodes=list(self.window_shape), switch_every=self.switch_every,
+        return dict(switches=self.events, mean_pd_fraction=mean / self.lattice.n_nodes,
+                    pd_capacity=self.pd_capacity, switch_every=self.switch_every,
                     min_tip_clearance_m=min((e["tip_clearance_m"] for e in self.events if "tip_clearance_m" in e),
                                             default=None),
                     max_opening_gap=max((e["opening_gap"] for e in self.events if e.get("opening_gap") is not None),
@@ -462,14 +436,17 @@ class AdaptiveDivision:
         source = order[first[at[found]]]
         return np.flatnonzero(found), source, sign[source]
 
-    def _carry(self, layout, state, sides):
+    def _carry(self, layout, state, sides, old: AdaptiveModel, new: AdaptiveModel):
         """``(state, fresh)``: ``state`` on the new ``layout``, grid dofs as they are, enriched rows by
         (path, node) (those of a path that joined another under its new id, negated if it turned
         round; the surviving path's own row first), the jump of the field across the crack
-        (``sides``) on the ``fresh`` rows (new ones); the acceleration and the bond history as
-        they were (the next chunk's zero step recomputes them, module docstring). The map of
-        the enriched rows stays as :attr:`transfer_rows` ``(grid (2, ny, nx), table (capacity, 2))
-        -> table`` until the next switch."""
+        (``sides``) on the ``fresh`` rows (new ones); the bond history moved from ``old``'s slots
+        to ``new``'s; the acceleration as it was (the next chunk's zero step recomputes it,
+        module docstring). The maps of the enriched rows and of the bond history stay as
+        :attr:`transfer_rows` ``(grid (2, ny, nx), table (capacity, 2)) -> table`` and
+        :attr:`transfer_bonds` ``(history tangent) -> history tangent`` (a
+        :class:`~jaxpd.adaptive.slots.SlotHistory` of tangents, None leaves for zeros) until the
+        next switch."""
         to_row, from_row, signs = self._carried_rows(layout)
         fresh = np.setdiff1d(np.arange(layout.n_rows), to_row).tolist()
 
@@ -482,6 +459,16 @@ class AdaptiveDivision:
             return jnp.asarray(out, self.dtype)
 
         self.transfer_rows = enriched  # linear in (grid, table): tangents cross the switch the same way
+
+        def bonds(tangent):  # None: a zero tangent (a bool history's, or the lattice's that no step changed)
+            if tangent.slots is None:
+                return tangent
+            lattice = jnp.zeros(self._family.shape, tangent.slots.dtype) if tangent.lattice is None else tangent.lattice
+            return moved_history(SlotHistory(lattice, tangent.slots), old.slot_stores, new.slot_stores, 0.0)
+
+        self.transfer_bonds = bonds  # linear too
         u = (state.u[0], enriched(state.u[0], state.u[1]))
         v = (state.v[0], enriched(state.v[0], state.v[1]))
-        return dataclasses.replace(state, u=u, v=v), fresh
+        broken = self.rule.initial(jnp.zeros((), bool), self.dtype)
+        bonds = moved_history(state.bonds, old.slot_stores, new.slot_stores, broken)
+        return dataclasses.replace(state, u=u, v=v, bonds=bonds), fresh

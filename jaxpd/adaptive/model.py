@@ -1,15 +1,16 @@
-"""The adaptive XFE/PD model: XFE elements over the whole lattice, PD bonds evaluated in a few
-fixed-size windows that the host moves between chunks (the paper's §7 future work, "adaptive
+"""The adaptive XFE/PD model: XFE elements over the whole lattice, PD bonds evaluated at a list
+of PD nodes that the host rewrites between chunks (the paper's §7 future work, "adaptive
 divisions of XFE and PD regions"; docs/adaptive.md).
 
 Every array has a fixed capacity, so one compiled step serves a whole run whatever the region:
 
-* the bond history covers the whole lattice ``(n_off, ny+2P, nx+2P)`` (as in pure PD): a bond
-  broken while its ends were PD stays broken when they turn XFE, and the damage of a converted
-  wake stays in the damage map;
-* ``K`` windows of ``(Hw, Ww)`` nodes each, at origins that are data, hold the PD nodes; each
-  window's family is the bonds with an end among its own PD nodes (the other end may be an XFE
-  node or another window's PD node), and only its own PD rows get the force (paper Eq. 31);
+* the PD nodes sit in a fixed-capacity list of slots (:mod:`jaxpd.adaptive.slots`), each with
+  its whole family, whose bonds are evaluated by gathers from the grid: only the PD node's row
+  gets the force (paper Eq. 31), and the cost is that of the PD nodes' bonds;
+* the bond history (:class:`~jaxpd.adaptive.slots.SlotHistory`) covers the whole lattice
+  ``(n_off, ny+2P, nx+2P)`` (as in pure PD), with the slots' bonds beside it: a bond broken while
+  its ends were PD stays broken when they turn XFE, and the damage of a converted wake stays in
+  the damage map;
 * the XFE part is the Q4 stencil on every element with an XFE corner (a data mask) plus a
   fixed-capacity block of Heaviside-enriched elements; the standard rows of PD nodes are zeroed
   (paper Eqs. 32–37), as in :class:`~jaxpd.coupling.CoupledModel`.
@@ -20,10 +21,10 @@ Dofs are ``(u (2, ny, nx), a (capacity, 2))`` (m), like :class:`~jaxpd.xfem.XFEM
 from __future__ import annotations
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxpd.adaptive.slots import SlotHistory, slot_forces
 from jaxpd.materials import Material
 from jaxpd.model import REGIONS, scale_loads
 from jaxpd.pd.bonds import BondFamily
@@ -35,7 +36,7 @@ from jaxpd.xfem.model import AbstractLumpedModel, cut_elements
 
 
 class AdaptiveModel(AbstractLumpedModel):
-    """XFEM everywhere, PD in movable windows (final). Built and rebuilt on the host by
+    """XFEM everywhere, PD on a movable set of nodes (final). Built and rebuilt on the host by
     :class:`jaxpd.adaptive.AdaptiveDivision`.
 
     **Fields**
@@ -43,28 +44,30 @@ class AdaptiveModel(AbstractLumpedModel):
     - ``material``; ``bonds``: the whole lattice's :class:`~jaxpd.pd.BondFamily` (its ``family``
       and ``breakable`` cover every node: damage and broken counts are taken over it).
     - ``s_c``, ``horizon`` (m), ``rule``: as :class:`~jaxpd.pd.PDForce`.
-    - ``window_shape``: static ``(Hw, Ww)`` nodes of every window; ``origins`` ``(K, 2)`` int32, the
-      lattice row and column of each window's first node; ``n_active`` () int32: the windows that
-      hold PD nodes, which come first (the others are not visited).
-    - ``window_family``, ``window_breakable``: ``(K, n_off, Hw+2P, Ww+2P)`` bool, the bonds each
-      window evaluates; ``window_rows``: ``(K, Hw, Ww)`` 0/1, its own PD nodes.
+    - ``slot_nodes`` ``(capacity,)`` int32, ``slot_partners``, ``slot_stores`` ``(capacity, 2 n_off)``
+      int32, ``slot_breakable`` ``(capacity, 2 n_off)`` bool: the PD nodes, their bonds' partners,
+      places in the lattice history and which may break (:func:`~jaxpd.adaptive.slots.build_slots`);
+      ``slot_pass`` () int32: which pass evaluates the filled slots
+      (:func:`~jaxpd.adaptive.slots.pass_sizes`; data: a switch compiles nothing).
     - ``xfe_rows``: ``(ny, nx)`` 0/1, the XFE nodes (standard rows kept); ``element_stiffness``
       ``(8, 8)`` (N/m); ``enrichment`` (``standard_mask`` = the XFE elements).
     - ``kinds``: ``(ny, nx)`` int8 region ids (:data:`~jaxpd.model.REGIONS`).
     - ``mass`` (kg), ``load`` (N), ``free``, ``velocity`` (m/s): pairs like the dofs;
       ``critical_dt`` (s); ``schedule``.
+    - ``fixed_pass``: static, None or the pass the slots are evaluated with, whatever
+      ``slot_pass`` says: a program for this region only, which compiles one pass instead of all
+      (the power iteration of the first layout's stable step).
     """
 
     material: Material
     bonds: BondFamily
     s_c: jnp.ndarray
     horizon: jnp.ndarray
-    window_shape: tuple[int, int] = eqx.field(static=True)
-    origins: jnp.ndarray
-    n_active: jnp.ndarray
-    window_family: jnp.ndarray
-    window_breakable: jnp.ndarray
-    window_rows: jnp.ndarray
+    slot_nodes: jnp.ndarray
+    slot_partners: jnp.ndarray
+    slot_stores: jnp.ndarray
+    slot_breakable: jnp.ndarray
+    slot_pass: jnp.ndarray
     xfe_rows: jnp.ndarray
     element_stiffness: jnp.ndarray
     enrichment: Enrichment
@@ -76,83 +79,52 @@ class AdaptiveModel(AbstractLumpedModel):
     critical_dt: jnp.ndarray
     rule: BreakingRule = HardBreaking()
     schedule: Schedule | None = None
+    fixed_pass: int | None = eqx.field(static=True, default=None)
 
     def _full_force(self) -> PDForce:
         """The PD force over the whole lattice (for damage, counts and the bond table; never stepped)."""
         return PDForce(bonds=self.bonds, s_c=self.s_c, horizon=self.horizon,
                        rows=jnp.ones(self.kinds.shape, self.dtype), rule=self.rule)
 
-    def _window_force(self, family, breakable, rows) -> PDForce:
-        """The PD force of one window from its ``family``, ``breakable`` ``(n_off, Hw+2P, Ww+2P)``
-        and own ``rows`` ``(Hw, Ww)``."""
-        b = self.bonds
-        bonds = BondFamily(offsets=b.offsets, halo=b.halo, unit=b.unit, length=b.length, stiffness=b.stiffness,
-                           family=family, breakable=breakable)
-        return PDForce(bonds=bonds, s_c=self.s_c, horizon=self.horizon, rows=rows, rule=self.rule)
-
-    def _windows(self, u, history, update: bool):
-        """``(force (2, ny, nx) (N), history (n_off, ny+2P, nx+2P))``: the bond forces of every
-        window added to zeros, and the history after breaking (``update``) or as it was.
-
-        The first ``n_active`` windows, those holding PD nodes, are visited one after another by a
-        ``lax.fori_loop`` (one window body to compile, whatever K; its trip count is data, so the
-        program does not change when the region needs fewer windows, and the empty ones cost
-        nothing). Each visit runs in a ``lax.cond`` on the window holding a PD node, which
-        always holds for a visited window: the cond keeps the window's bond loop a computation
-        of its own. The cond's operands are the window's own slices (displacement,
-        history, family, breakable, rows), cut out before it and written back after it: as
-        buffers of their own they keep the bond loop as fast as a static window's (a slice at a
-        traced index fused into every offset's arithmetic made it about 4x slower), and XLA
-        updates the whole-lattice arrays in place instead of copying them through the branches."""
-        hw, ww = self.window_shape
-        p = self.bonds.halo
-        broken = self.rule.initial(jnp.zeros((), bool), self.dtype)
-
-        def visit(k, carry):
-            total, history = carry
-            at = (jnp.zeros((), self.origins.dtype), self.origins[k, 0], self.origins[k, 1])
-            own = [jax.lax.dynamic_index_in_dim(a, k, keepdims=False)
-                   for a in (self.window_family, self.window_breakable, self.window_rows)]
-
-            def window(h_w, u_w, family, breakable, rows):
-                force = self._window_force(family, breakable, rows)
-                f_w, h_new = force.padded_forces(force.bonds.pad(u_w), jnp.where(family, h_w, broken), update)
-                return f_w, jnp.where(family, h_new, h_w)
-
-            def idle(h_w, *_):
-                return jnp.zeros((2, hw, ww), u.dtype), h_w
-
-            h_w = jax.lax.dynamic_slice(history, at, (history.shape[0], hw + 2 * p, ww + 2 * p))
-            u_w = jax.lax.dynamic_slice(u, at, (2, hw, ww))
-            f_w, h_w = jax.lax.cond(own[2].any(), window, idle, h_w, u_w, *own)
-            if update:
-                history = jax.lax.dynamic_update_slice(history, h_w, at)
-            total = jax.lax.dynamic_update_slice(total, jax.lax.dynamic_slice(total, at, (2, hw, ww)) + f_w, at)
-            return total, history
-
-        return jax.lax.fori_loop(0, self.n_active, visit, (jnp.zeros_like(u), history))
+    def _pd(self, u, history, update: bool):
+        """``(force (2, ny, nx) (N), history)``: the PD nodes' bond forces, bonds broken first
+        (``update``) or held as they are."""
+        slots = (self.slot_nodes, self.slot_partners, self.slot_breakable)
+        size = self.slot_pass if self.fixed_pass is None else self.fixed_pass
+        force, slots = slot_forces(self._full_force(), u, history.slots, slots, size, update)
+        return force, SlotHistory(history.lattice, slots)
 
     def _xfe(self, dofs):
         return stiffness_action(dofs[0], dofs[1], self.element_stiffness, self.enrichment, self.xfe_rows)
 
     def internal_force(self, dofs, history):
         """``(forces, history)``: −K d (N) on both dof blocks, bonds broken first."""
-        f_pd, history = self._windows(dofs[0], history, update=True)
+        f_pd, history = self._pd(dofs[0], history, update=True)
         k_u, k_a = self._xfe(dofs)
         return (f_pd - k_u, -k_a), history
 
     def stiffness(self, dofs, history):
         """K d (N) with the bond state of ``history`` held fixed."""
-        f_pd, _ = self._windows(dofs[0], history, update=False)
+        f_pd, _ = self._pd(dofs[0], history, update=False)
         k_u, k_a = self._xfe(dofs)
         return k_u - f_pd, k_a
 
     def damage(self, history) -> jnp.ndarray:
         """Damage φ ``(ny, nx)`` over the whole family: PD nodes and every node that once was PD."""
-        return self._full_force().damage(history)
+        return self._full_force().damage(self.bond_history(history))
 
     def n_broken(self, history) -> jnp.ndarray:
-        return self._full_force().n_broken(history)
+        return self._full_force().n_broken(self.bond_history(history))
+
+    def bond_history(self, history) -> jnp.ndarray:
+        """The whole lattice's history ``(n_off, ny+2P, nx+2P)`` (:meth:`pd_window`'s), the slots'
+        bonds in their places."""
+        return history.merged(self.slot_stores)
+
+    def slotted(self, lattice_history) -> SlotHistory:
+        """The model's history from a whole lattice's ``(n_off, ny+2P, nx+2P)``: its slots read out."""
+        broken = self.rule.initial(jnp.zeros((), bool), self.dtype)
+        return SlotHistory.of(jnp.asarray(lattice_history), self.slot_stores, broken)
 
     def grid_displacement(self, dofs) -> jnp.ndarray:
         """Nodal displacement ``(..., 2, ny, nx)`` (m): the standard dofs (ψ_i(x_i) = 0)."""
@@ -172,8 +144,15 @@ class AdaptiveModel(AbstractLumpedModel):
         return self._full_force(), (0, 0)
 
     def with_breaking_rule(self, rule, history):
-        force, history = self._full_force().with_rule(rule, history)
-        return eqx.tree_at(lambda m: m.rule, self, rule), history
+        _, lattice = self._full_force().with_rule(rule, self.bond_history(history))
+        model = eqx.tree_at(lambda m: m.rule, self, rule)
+        return model, model.slotted(lattice)
+
+    def _n_bonds(self) -> int:
+        """The family bonds with a PD end (each once)."""
+        stores = np.asarray(self.slot_stores)
+        bonds = np.asarray(self.bonds.family).reshape(-1)
+        return int(bonds[np.unique(stores[stores < bonds.size])].sum())
 
     def region(self) -> np.ndarray:
         return np.asarray(self.kinds, np.int8)
@@ -181,6 +160,6 @@ class AdaptiveModel(AbstractLumpedModel):
     def counts(self) -> dict:
         kinds = self.region()
         pd = int(np.isin(kinds, (REGIONS["pd"], REGIONS["coupling_pd"])).sum())
-        return dict(n_bonds=int(np.asarray(self.window_family).sum()), n_pd_nodes=pd,
+        return dict(n_bonds=self._n_bonds(), n_pd_nodes=pd,
                     n_xfe_nodes=int(np.isin(kinds, (REGIONS["xfe"], REGIONS["coupling_xfe"])).sum()),
                     n_cut_elements=cut_elements(self.enrichment))

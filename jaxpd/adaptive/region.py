@@ -1,4 +1,4 @@
-"""The PD region of an adaptive run and the windows that hold it (host side, numpy).
+"""The PD region of an adaptive run (host side, numpy).
 
 The PD nodes are the body nodes within ``margin`` of a crack tip, within the junction radius of
 a branch point, and within ``tube`` of the nodes the converted wake cannot hold
@@ -13,7 +13,6 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from jaxpd.checks import require
 from jaxpd.geometry import Lattice
 from jaxpd.observe import TIP_THRESHOLD
 
@@ -85,88 +84,3 @@ def _grown(box, grow: int, shape) -> tuple[int, int, int, int]:
     """``box`` grown by ``grow`` nodes each way, clamped to the lattice ``shape`` ``(ny, nx)``."""
     r0, r1, c0, c1 = box
     return max(0, r0 - grow), min(shape[0], r1 + grow), max(0, c0 - grow), min(shape[1], c1 + grow)
-
-
-def _union(a, b) -> tuple[int, int, int, int]:
-    """The smallest box holding the boxes ``a`` and ``b``."""
-    return min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3])
-
-
-def _fits(box, shape) -> bool:
-    return box[1] - box[0] <= shape[0] and box[3] - box[2] <= shape[1]
-
-
-def _split(part: np.ndarray, grow: int, shape) -> list[np.ndarray]:
-    """``part`` cut in halves across its longer side until each half's box (grown by ``grow``) fits ``shape``."""
-    box = _box(part, grow)
-    if _fits(box, shape):
-        return [part]
-    rows, cols = np.nonzero(part)
-    if box[1] - box[0] - shape[0] >= box[3] - box[2] - shape[1]:
-        cut = np.median(rows)
-        first = np.zeros_like(part)
-        first[: int(cut) + 1] = part[: int(cut) + 1]
-    else:
-        cut = np.median(cols)
-        first = np.zeros_like(part)
-        first[:, : int(cut) + 1] = part[:, : int(cut) + 1]
-    second = part & ~first
-    if not first.any() or not second.any():
-        return [part]  # one row or column wider than the window: refused by the caller
-    return _split(first, grow, shape) + _split(second, grow, shape)
-
-
-def _by_anchor(part: np.ndarray, anchors: np.ndarray) -> list[np.ndarray]:
-    """``part`` shared among its nearest ``anchors`` ``(k, 2)`` (row, column), the empty shares dropped."""
-    rows, cols = np.nonzero(part)
-    if len(anchors) < 2:
-        return [part]
-    nearest = np.argmin(np.hypot(rows[:, None] - anchors[None, :, 0], cols[:, None] - anchors[None, :, 1]), axis=1)
-    out = []
-    for k in range(len(anchors)):
-        share = np.zeros_like(part)
-        share[rows[nearest == k], cols[nearest == k]] = True
-        if share.any():
-            out.append(share)
-    return out
-
-
-def pack_windows(pd: np.ndarray, shape: tuple[int, int], n_windows: int, grow: int, anchors=()):
-    """Share the PD nodes ``pd`` ``(ny, nx)`` among at most ``n_windows`` windows of ``shape``
-    nodes, each holding its nodes with ``grow`` nodes (their horizon) around them. A piece too
-    big for one window is shared among its nearest ``anchors`` (the tips, ``(k, 2)`` lattice
-    row and column), then cut in halves.
-
-    **Returns** a list of ``((row, column) origin, own (ny, nx) bool)``. ValueError (naming the
-    options to raise) when they need more windows, or a bigger one.
-    """
-    labels, n = ndimage.label(pd, structure=np.ones((3, 3), bool))
-    anchors = np.asarray(anchors, float).reshape(-1, 2)
-    parts = []
-    for k in range(1, n + 1):
-        piece = labels == k
-        shares = [piece] if _fits(_box(piece, grow), shape) else _by_anchor(piece, anchors)
-        parts += [p for share in shares for p in _split(share, grow, shape)]
-    parts.sort(key=lambda p: -int(p.sum()))
-    windows: list[tuple[np.ndarray, tuple]] = []  # (own nodes, their tight box)
-    for part in parts:
-        box = _tight(part)
-        require(_fits(_grown(box, grow, pd.shape), shape), f"the PD region has a piece {_grown(box, 0, pd.shape)} "
-                f"wider than an adaptive window of {shape[0]} x {shape[1]} nodes less its horizon: raise the window size")
-        for k, (own, own_box) in enumerate(windows):
-            union = _union(own_box, box)
-            if _fits(_grown(union, grow, pd.shape), shape):
-                windows[k] = (own | part, union)
-                break
-        else:
-            windows.append((part, box))
-    require(len(windows) <= n_windows, f"the PD region needs {len(windows)} adaptive windows of {shape[0]} x "
-            f"{shape[1]} nodes, the model has {n_windows}: raise windows (or the window size)")
-    ny, nx = pd.shape
-    out = []
-    for own, box in windows:
-        r0, r1, c0, c1 = _grown(box, grow, pd.shape)
-        row = min(max(0, r0 - (shape[0] - (r1 - r0)) // 2), ny - shape[0])
-        col = min(max(0, c0 - (shape[1] - (c1 - c0)) // 2), nx - shape[1])
-        out.append(((row, col), own))
-    return out

@@ -108,7 +108,8 @@ def _piece(sim: Simulation, n_steps: int, model, state, model_t, state_t):
             model_t = _inherit(new, model_t)
             rows = division.transfer_rows
             state_t = dataclasses.replace(state_t, u=(state_t.u[0], rows(state_t.u[0], state_t.u[1])),
-                                          v=(state_t.v[0], rows(state_t.v[0], state_t.v[1])))
+                                          v=(state_t.v[0], rows(state_t.v[0], state_t.v[1])),
+                                          bonds=division.transfer_bonds(state_t.bonds))
         model, state = new, moved
     if model_t is None:
         division.stepped(n_steps, model, state)

@@ -46,7 +46,7 @@ def intact_flags(model, history) -> np.ndarray:
     μ > :data:`INTACT_WEIGHT`), in the table's order."""
     force, _ = _window(model)
     family = np.asarray(force.bonds.family)
-    return np.asarray(force.weights(history))[family] > INTACT_WEIGHT
+    return np.asarray(force.weights(model.bond_history(history)))[family] > INTACT_WEIGHT
 
 
 def bond_table(model, lattice: Lattice, initial_history) -> BondTable:

@@ -22,7 +22,7 @@ The layout (every length in m, time in s, stress in Pa; `[...]` optional, with i
                  time = t} (0 to 1 over t, then 1) | {kind = "table", times = [...], values = [...]}]
     [no_fail = ["NAME", ...]]                         # point sets whose bonds never break
     [model]      [kind = "pd" | "xfem" | "coupled" | "adaptive"], [pd_region = "NAME" or SHAPE],
-                 [dtype = "float32"], [adaptive = {margin, wake, tube (m), windows, window, switch_every,
+                 [dtype = "float32"], [adaptive = {margin, wake, tube (m), pd_capacity, switch_every,
                  element_capacity, lattice_stiffness}] (see :class:`jaxpd.adaptive.AdaptiveOptions`)
     [references] published numbers to compare with (jaxpd.cases.references)
 
