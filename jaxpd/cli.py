@@ -249,9 +249,10 @@ def _print_summary(summary: dict, as_json: bool) -> None:
     rows = {key: value for key, value in summary.items() if key not in ("cracks", "warnings")}
     if "adaptive" in rows:
         adaptive = rows["adaptive"]
+        room = (f"room for {adaptive['pd_capacity']} PD nodes" if "pd_capacity" in adaptive  # older files: windows
+                else f"{adaptive.get('windows')} windows of {adaptive.get('window_nodes')} nodes")
         rows["adaptive"] = (f"{len(adaptive['switches'])} switches, mean PD fraction {adaptive['mean_pd_fraction']:.3f}, "
-                            f"room for {adaptive['pd_capacity']} PD nodes, "
-                            f"{adaptive['stepping_programs']} compiled stepping programs")
+                            f"{room}, {adaptive['stepping_programs']} compiled stepping programs")
     width = max(map(len, rows), default=0)
     for key, value in rows.items():
         print(f"{key:>{width}}: {value}")

@@ -296,7 +296,12 @@ def test_slots_give_the_pd_nodes_the_whole_lattice_force(x64):
         slots = jax.device_put((nodes, partners, breakable))
         start = SlotHistory.of(history, jnp.asarray(stores), False)
         f, h_slots = slot_forces(whole, u, start.slots, slots, size, update=True)
-        h = SlotHistory(history, h_slots).merged(jnp.asarray(stores))
+        h = SlotHistory(history, h_slots, jnp.asarray(stores)).merged()
+        real = stores < history.size  # a bond in two slots (two PD ends) has one value in both
+        order = np.argsort(stores[real], kind="stable")
+        keys, values = stores[real][order], np.asarray(h_slots)[real][order]
+        same = keys[1:] == keys[:-1]
+        assert same.any() and np.array_equal(values[1:][same], values[:-1][same])
         np.testing.assert_allclose(f, f_ref, rtol=0, atol=1e-13 * float(jnp.abs(f_ref).max()))
         assert np.all(np.asarray(f)[:, ~pd] == 0)
         changed, changed_ref = np.asarray(h != history), np.asarray(h_ref != history)
@@ -348,6 +353,8 @@ def test_options_are_checked():
     _, adaptive = _problem()
     with pytest.raises(ValueError, match="model.adaptive.speed"):
         adaptive.replace(model={"adaptive": {"speed": 1}})
+    with pytest.raises(ValueError, match="model.adaptive.windows is gone.*pd_capacity"):  # an older problem file
+        adaptive.replace(model={"adaptive": {"windows": 8}})
 
 
 def test_switching_run_keeps_one_program_and_never_restores_a_bond(tmp_path):

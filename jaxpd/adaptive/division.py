@@ -34,7 +34,7 @@ import numpy as np
 from jaxpd.adaptive.cuts import fit_plane, jump_dofs, key_positions, path_layout
 from jaxpd.adaptive.model import AdaptiveModel
 from jaxpd.adaptive.region import mark_disc, pd_region
-from jaxpd.adaptive.slots import SlotHistory, build_slots, moved_history
+from jaxpd.adaptive.slots import SlotHistory, build_slots
 from jaxpd.adaptive.tracks import CrackTracks
 from jaxpd.adaptive.edges import BondGraph
 from jaxpd.adaptive.wake import Wake
@@ -62,8 +62,8 @@ class AdaptiveOptions:
       from every tip go back to XFE (default ``margin`` + 2 δ); ``tube``: PD radius around the
       cracked nodes the converted wake does not hold (default δ).
     - ``pd_capacity``: PD nodes the model can hold (default: two squares of what one tip needs,
-      ``(2 margin + wake)/Δx`` plus the horizon on a side: the tips of branched cracks, junctions,
-      stray damage).
+      ``(2 margin + wake)/Δx + 2P + 4`` nodes on a side, P the horizon in nodes, for the tips of
+      branched cracks, junctions and stray damage; at most the body's nodes).
     - ``switch_every``: steps between switches (default: the dump interval / 4).
     - ``element_capacity``: Heaviside-enriched elements the model can hold (default: twice the
       lattice's rows plus columns, plus the pre-cracks').
@@ -120,6 +120,7 @@ def _bond_state(force: PDForce, history):
 
 
 _lattice_history = jax.jit(SlotHistory.merged)
+_moved_history = jax.jit(SlotHistory.moved)
 
 
 def _nearest(x: np.ndarray, y: np.ndarray, nodes: np.ndarray, point: np.ndarray, guess: float) -> float:
@@ -167,7 +168,7 @@ class AdaptiveDivision:
         self._family, self._breakable = np.asarray(family.family), np.asarray(family.breakable)
         p = family.halo
         side = int(math.ceil((2 * margin + self.wake_radius) / dx)) + 2 * p + 4
-        self.pd_capacity = options.pd_capacity or 2 * min(side, lattice.ny) * min(side, lattice.nx)
+        self.pd_capacity = options.pd_capacity or min(2 * side * side, int(self.body.sum()))
         self.s_c = jnp.asarray(critical_stretch(material, horizon) if s_c is None else s_c, self.dtype)
         self.wake = Wake(lattice)
         for c in cracks:
@@ -332,7 +333,7 @@ class AdaptiveDivision:
         region stays, else the rebuilt model and the carried-over state (module docstring)."""
         old = self.pd
         self._last_step = int(state.step)
-        pd, converted, sides = self._divide(model.pd_window()[0], _lattice_history(state.bonds, model.slot_stores))
+        pd, converted, sides = self._divide(model.pd_window()[0], _lattice_history(state.bonds))
         if not converted and np.array_equal(pd, old):
             return model, state
         return self.move(model, state, pd, sides, tip_clearance_m=self._clearance(old))
@@ -346,7 +347,7 @@ class AdaptiveDivision:
         old = self.pd
         new, layout = self._assemble(pd, model.critical_dt)
         if sides is None:
-            sides = self._bonds(model.pd_window()[0], _lattice_history(state.bonds, model.slot_stores))[1]
+            sides = self._bonds(model.pd_window()[0], _lattice_history(state.bonds))[1]
         before = to_host(state.u[0])
         state, fresh = self._carry(layout, state, sides, model, new)
         if fresh:
@@ -461,14 +462,18 @@ class AdaptiveDivision:
         self.transfer_rows = enriched  # linear in (grid, table): tangents cross the switch the same way
 
         def bonds(tangent):  # None: a zero tangent (a bool history's, or the lattice's that no step changed)
-            if tangent.slots is None:
+            parts = (tangent.lattice, tangent.slots)
+            if all(part is None for part in parts):
                 return tangent
-            lattice = jnp.zeros(self._family.shape, tangent.slots.dtype) if tangent.lattice is None else tangent.lattice
-            return moved_history(SlotHistory(lattice, tangent.slots), old.slot_stores, new.slot_stores, 0.0)
+            dtype = next(part.dtype for part in parts if part is not None)
+            lattice, slots = (jnp.zeros(shape, dtype) if part is None else part
+                              for part, shape in zip(parts, (self._family.shape, old.slot_stores.shape)))
+            moved = _moved_history(SlotHistory(lattice, slots, old.slot_stores), new.slot_stores, 0.0)
+            return dataclasses.replace(moved, stores=None)  # an int leaf has no tangent
 
         self.transfer_bonds = bonds  # linear too
         u = (state.u[0], enriched(state.u[0], state.u[1]))
         v = (state.v[0], enriched(state.v[0], state.v[1]))
         broken = self.rule.initial(jnp.zeros((), bool), self.dtype)
-        bonds = moved_history(state.bonds, old.slot_stores, new.slot_stores, broken)
+        bonds = _moved_history(state.bonds, new.slot_stores, broken)
         return dataclasses.replace(state, u=u, v=v, bonds=bonds), fresh

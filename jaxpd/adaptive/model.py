@@ -82,7 +82,7 @@ class AdaptiveModel(AbstractLumpedModel):
     fixed_pass: int | None = eqx.field(static=True, default=None)
 
     def _full_force(self) -> PDForce:
-        """The PD force over the whole lattice (for damage, counts and the bond table; never stepped)."""
+        """The PD force over the whole lattice (its bonds, s_c and rule; the slots step its PD nodes' bonds)."""
         return PDForce(bonds=self.bonds, s_c=self.s_c, horizon=self.horizon,
                        rows=jnp.ones(self.kinds.shape, self.dtype), rule=self.rule)
 
@@ -92,7 +92,7 @@ class AdaptiveModel(AbstractLumpedModel):
         slots = (self.slot_nodes, self.slot_partners, self.slot_breakable)
         size = self.slot_pass if self.fixed_pass is None else self.fixed_pass
         force, slots = slot_forces(self._full_force(), u, history.slots, slots, size, update)
-        return force, SlotHistory(history.lattice, slots)
+        return force, SlotHistory(history.lattice, slots, history.stores)
 
     def _xfe(self, dofs):
         return stiffness_action(dofs[0], dofs[1], self.element_stiffness, self.enrichment, self.xfe_rows)
@@ -119,7 +119,7 @@ class AdaptiveModel(AbstractLumpedModel):
     def bond_history(self, history) -> jnp.ndarray:
         """The whole lattice's history ``(n_off, ny+2P, nx+2P)`` (:meth:`pd_window`'s), the slots'
         bonds in their places."""
-        return history.merged(self.slot_stores)
+        return history.merged()
 
     def slotted(self, lattice_history) -> SlotHistory:
         """The model's history from a whole lattice's ``(n_off, ny+2P, nx+2P)``: its slots read out."""

@@ -51,30 +51,31 @@ def directions(offsets) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 class SlotHistory(eqx.Module):
     """The bond history of an adaptive model: ``lattice`` ``(n_off, ny+2P, nx+2P)`` (every bond, as
-    in pure PD; stale at the slots' bonds while they step) and ``slots`` ``(capacity, D)`` (the PD
-    nodes' bonds, current). ``stores`` below: :func:`build_slots`'s, the slots' places in the
-    flattened lattice history (past its end on padded slots)."""
+    in pure PD; stale at the slots' bonds while they step), ``slots`` ``(capacity, D)`` (the PD
+    nodes' bonds, current) and ``stores`` ``(capacity, D)`` int32, the slots' places in the
+    flattened lattice history (:func:`build_slots`'s; past its end on padded slots), so the
+    history can be read whichever model holds it."""
 
     lattice: jnp.ndarray
     slots: jnp.ndarray
+    stores: jnp.ndarray
 
     @staticmethod
     def of(lattice: jnp.ndarray, stores: jnp.ndarray, broken) -> "SlotHistory":
         """The slots ``stores`` read from a ``lattice`` history (``broken`` on padded slots)."""
         flat = jnp.reshape(lattice, -1)
-        return SlotHistory(lattice, jnp.where(stores < flat.size, flat.at[stores].get(mode="clip"), broken))
+        return SlotHistory(lattice, jnp.where(stores < flat.size, flat.at[stores].get(mode="clip"), broken), stores)
 
-    def merged(self, stores: jnp.ndarray) -> jnp.ndarray:
-        """The lattice history with the slots' values in their places (padded slots dropped)."""
-        flat = jnp.reshape(self.lattice, -1).at[stores].set(self.slots, mode="drop")
+    def merged(self) -> jnp.ndarray:
+        """The lattice history with the slots' values in their places (padded slots dropped; a bond
+        in two slots has one value in both, :func:`slot_forces`)."""
+        flat = jnp.reshape(self.lattice, -1).at[self.stores].set(self.slots, mode="drop")
         return flat.reshape(self.lattice.shape)
 
-
-@jax.jit
-def moved_history(history: SlotHistory, old_stores: jnp.ndarray, new_stores: jnp.ndarray, broken) -> SlotHistory:
-    """``history`` of the slots ``old_stores`` merged and read out at ``new_stores`` (``broken`` on
-    padded slots): the history after a switch, and (with ``broken`` 0) its tangent's."""
-    return SlotHistory.of(history.merged(old_stores), new_stores, broken)
+    def moved(self, stores: jnp.ndarray, broken) -> "SlotHistory":
+        """The history merged and read out at other slots ``stores`` (``broken`` on padded ones):
+        the history after a switch, and (with ``broken`` 0) its tangent's."""
+        return SlotHistory.of(self.merged(), stores, broken)
 
 
 def build_slots(pd: np.ndarray, family: np.ndarray, breakable: np.ndarray, offsets, halo: int, capacity: int):

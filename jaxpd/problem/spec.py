@@ -246,6 +246,9 @@ class Problem:
             check_shape("model.pd_region", region)
         require(m["kind"] != "coupled" or region is not None, "model.pd_region is needed for model.kind = 'coupled'")
         if "adaptive" in m:
+            gone = [k for k in ("windows", "window") if isinstance(m["adaptive"], dict) and k in m["adaptive"]]
+            require(not gone, f"model.adaptive.{gone[0] if gone else ''} is gone: the PD nodes are held in slots, "
+                    "size them with model.adaptive.pd_capacity (PD nodes)")
             _keys("model.adaptive", m["adaptive"], tuple(f.name for f in dataclasses.fields(AdaptiveOptions)))
             AdaptiveOptions(**m["adaptive"])  # ValueError naming a bad option
         require(isinstance(spec["references"], dict), "references must be a table")

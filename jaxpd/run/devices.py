@@ -65,7 +65,7 @@ def shard(sim: Simulation, devices=None) -> Simulation:
     if mesh.size == 1 or sim.mesh is not None:
         require(sim.mesh is None or sim.mesh == mesh, "sim is already sharded over other devices")
         return sim
-    require(sim.adapt is None, "an adaptive run cannot be sharded: its PD windows move on the host")
+    require(sim.adapt is None, "an adaptive run cannot be sharded: its PD nodes move on the host")
     require(sim.model.pd_window() is not None, f"only models with PD bonds can be sharded, not {type(sim.model).__name__}")
     sharding = _dof_sharding(mesh, sim.model)
     force, history = slab_force(sim.model.pd, sim.state.bonds, mesh)
