@@ -474,6 +474,5 @@ class AdaptiveDivision:
         self.transfer_bonds = bonds  # linear too
         u = (state.u[0], enriched(state.u[0], state.u[1]))
         v = (state.v[0], enriched(state.v[0], state.v[1]))
-        broken = self.rule.initial(jnp.zeros((), bool), self.dtype)
-        bonds = _moved_history(state.bonds, new.slot_stores, broken)
+        bonds = _moved_history(state.bonds, new.slot_stores, self.rule.broken(self.dtype))
         return dataclasses.replace(state, u=u, v=v, bonds=bonds), fresh

@@ -123,8 +123,7 @@ class AdaptiveModel(AbstractLumpedModel):
 
     def slotted(self, lattice_history) -> SlotHistory:
         """The model's history from a whole lattice's ``(n_off, ny+2P, nx+2P)``: its slots read out."""
-        broken = self.rule.initial(jnp.zeros((), bool), self.dtype)
-        return SlotHistory.of(jnp.asarray(lattice_history), self.slot_stores, broken)
+        return SlotHistory.of(jnp.asarray(lattice_history), self.slot_stores, self.rule.broken(self.dtype))
 
     def grid_displacement(self, dofs) -> jnp.ndarray:
         """Nodal displacement ``(..., 2, ny, nx)`` (m): the standard dofs (ψ_i(x_i) = 0)."""

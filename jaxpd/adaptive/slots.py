@@ -123,9 +123,10 @@ def slot_forces(force, u: jnp.ndarray, history: jnp.ndarray, slots, size, update
     ``force``: the whole lattice's :class:`~jaxpd.pd.PDForce` (offsets, stiffness, rule, s_c);
     ``slots``: :func:`build_slots`'s ``(nodes, partners, breakable)``, ``size`` its pass (may be
     traced; a Python int compiles that pass alone). One pass evaluates the first
-    ``pass_sizes(capacity)[size]`` slots, as one branch of a ``lax.switch`` over the sizes: the program does not depend on how many are filled, and each
-    branch cuts its slots at a static size (a slice at a traced index, fused into the arithmetic,
-    is several times slower on the CPU). The arrays are slot-major, so a pass's slots and its
+    ``pass_sizes(capacity)[size]`` slots, as one branch of a ``lax.switch`` over the sizes: the
+    program does not depend on how many are filled, and each branch cuts its slots at a static
+    size (a slice at a traced index, fused into the arithmetic, is several times slower on the
+    CPU). The arrays are slot-major, so a pass's slots and its
     update of the history are contiguous prefixes."""
     b = force.bonds
     n, _, _ = directions(b.offsets)

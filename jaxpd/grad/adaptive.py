@@ -5,8 +5,9 @@ be traced whole. :func:`observe_adaptive` runs the chunks one by one as ``jvp``'
 program and lets the host switch on the primal state. The switch is piecewise constant in the
 parameters (where PD is, which wake is converted); the state transfer is linear in the fields
 (grid dofs kept, enriched rows carried or set from the jump across the crack, a float bond
-history moved to the new PD nodes' slots), so the tangents cross it through the same map, and the acceleration after it, recomputed by the next chunk's
-zero-size first step, is differentiated with the new operator. Memory does not grow with the
+history moved to the new PD nodes' slots), so the tangents cross it through the same map, and
+the acceleration after it, recomputed by the next chunk's zero-size first step, is
+differentiated with the new operator. Memory does not grow with the
 number of steps.
 """
 

@@ -31,6 +31,11 @@ class BreakingRule(eqx.Module):
     def weight(self, history, s_c, dtype):
         """Bond weight μ of one offset's ``history``, as ``dtype``."""
 
+    def broken(self, dtype) -> jnp.ndarray:
+        """The history of a bond that starts broken (a scalar array): where padding and empty
+        slots sit, their weight 0."""
+        return self.initial(jnp.zeros((), bool), dtype)
+
 
 class HardBreaking(BreakingRule):
     """Irreversible brittle breaking (paper Eq. 6): μ drops to 0 once s ≥ s_c. History: bool μ."""

@@ -75,11 +75,6 @@ def _grid(field, capacity: Capacity, fill=0.0) -> np.ndarray:
     return np.pad(field, widths, constant_values=fill)
 
 
-def broken_fill(rule, dtype):
-    """The history value of a bond that starts broken under ``rule`` (a scalar array)."""
-    return np.asarray(rule.initial(np.zeros((), bool), dtype))
-
-
 def pad_model(model: PDModel, capacity: Capacity, dx: float) -> PDModel:
     """``model`` (lattice spacing ``dx``, m) padded to ``capacity`` (see the module docstring): its
     grid takes the capacity shape.
@@ -118,7 +113,7 @@ def pad_model(model: PDModel, capacity: Capacity, dx: float) -> PDModel:
 def pad_state(state: State, model: PDModel, capacity: Capacity) -> State:
     """A state of the unpadded ``model`` in the layout of ``pad_model(model, capacity)``."""
     b = model.pd.bonds
-    fill = broken_fill(model.pd.rule, state.bonds.dtype)
+    fill = np.asarray(model.pd.rule.broken(state.bonds.dtype))
     return dataclasses.replace(
         state, u=_grid(state.u, capacity), v=_grid(state.v, capacity), a=_grid(state.a, capacity),
         bonds=_embed(state.bonds, capacity, b.halo, b.offsets, fill),
