@@ -10,7 +10,7 @@ import pytest
 import jaxpd
 from jaxpd import plot
 from jaxpd.adaptive.cuts import NODE_CLEARANCE, jump_dofs, path_layout, rasterise
-from jaxpd.adaptive.division import AdaptiveOptions, _nearest
+from jaxpd.adaptive.division import AdaptiveOptions, _nearest, lattice_stiffness
 from jaxpd.adaptive.edges import BondGraph
 from jaxpd.adaptive.region import dilated, disc
 from jaxpd.adaptive.slots import SlotHistory, build_slots, pass_sizes, slot_forces
@@ -53,6 +53,30 @@ def test_paper_region_gives_the_coupled_model(x64):
     pd = x >= 46e-3  # XFE nodes keep their damage in the adaptive model (0 in the coupled one)
     np.testing.assert_array_equal(np.asarray(coupled.model.damage(coupled.state.bonds))[pd],
                                   np.asarray(model.damage(history))[pd])
+
+
+@pytest.mark.parametrize("ratio, partial_volume", [(4, "full"), (4, "linear"), (6, "exact")])
+def test_lattice_stiffness_is_the_bonds_energy(x64, ratio, partial_volume):
+    """The closed form of the lattice's C11 ratio is what the PD force stores: the energy of one
+    interior node's half family under a uniform strain (the force's own sum, float64), over the
+    continuum's; and REFERENCE.md §1's 0.9743 (full) and 1.0158 (linear volumes) at δ = 4Δx."""
+    dx, horizon, strain = 0.5e-3, ratio * 0.5e-3, 1e-4
+    material = duran50()
+    p = ratio + 1
+    lattice = Lattice(nx=4 * p + 1, ny=4 * p + 1, dx=dx, thickness=float(material.thickness))
+    family, alive = build_family(lattice, horizon, micromodulus(material, horizon), partial_volume=partial_volume,
+                                 dtype=jnp.float64)
+    force = PDForce(bonds=family, s_c=jnp.asarray(1.0), horizon=jnp.asarray(horizon), rows=jnp.ones(lattice.shape))
+    x, _ = lattice.coordinates()
+    centre = np.zeros(family.family.shape[1:])
+    centre[family.halo + 2 * p, family.halo + 2 * p] = 1.0
+    energy = float(force.padded_energy(family.pad(jnp.asarray(np.stack([strain * x, 0 * x]))), alive,
+                                       owned=jnp.asarray(centre)))
+    continuum = 0.5 * 9.0 / 8.0 * float(material.E) * strain**2 * lattice.volume
+    assert lattice_stiffness(horizon, dx, partial_volume) == pytest.approx(energy / continuum, rel=1e-12)
+    if ratio == 4 and partial_volume != "exact":
+        expected = {"full": 0.9743, "linear": 1.0158}[partial_volume]
+        assert lattice_stiffness(horizon, dx, partial_volume) == pytest.approx(expected, abs=5e-5)
 
 
 def test_rasterised_path_runs_edge_to_edge_clear_of_nodes():

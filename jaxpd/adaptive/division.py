@@ -43,7 +43,7 @@ from jaxpd.checks import require, require_positive
 from jaxpd.coupling.model import bonded_to, element_corners, region_kinds, xfe_elements
 from jaxpd.geometry import Lattice
 from jaxpd.materials import Material, critical_stretch, micromodulus
-from jaxpd.pd.bonds import build_family
+from jaxpd.pd.bonds import build_family, half_offsets, volume_factor
 from jaxpd.pd.breaking import BreakingRule, HardBreaking
 from jaxpd.pd.force import PDForce
 from jaxpd.xfem.basis import element_nodes
@@ -93,22 +93,22 @@ class AdaptiveOptions:
                 f"{self.lattice_stiffness!r}")
 
 
-def lattice_stiffness(material: Material, horizon: float, dx: float, partial_volume: str) -> float:
-    """C11 of the PD bonds of a lattice node under a uniform strain, over the continuum's 9E/8
-    (plane stress, ν = 1/3): how much stiffer the discrete family is than the micromodulus
-    assumes (dimensionless; < 1 when it is softer). ``horizon``, ``dx`` in m."""
-    p = int(math.ceil(horizon / dx)) + 1
-    lattice = Lattice(nx=4 * p + 1, ny=4 * p + 1, dx=dx, thickness=float(material.thickness))
-    family, alive = build_family(lattice, horizon, micromodulus(material, horizon), partial_volume=partial_volume,
-                                 dtype=jnp.float32)
-    force = PDForce(bonds=family, s_c=jnp.asarray(1.0), horizon=jnp.asarray(horizon), rows=jnp.ones(lattice.shape))
-    x, _ = lattice.coordinates()
-    strain = 1e-4
-    u = jnp.asarray(np.stack([strain * x, np.zeros_like(x)]), jnp.float32)
-    centre = np.zeros(family.family.shape[1:], np.float32)
-    centre[family.halo + 2 * p, family.halo + 2 * p] = 1.0  # the half family of the middle node: its share
-    energy = float(force.padded_energy(family.pad(u), alive, owned=jnp.asarray(centre)))
-    return energy / lattice.volume / (0.5 * 9.0 / 8.0 * float(material.E) * strain ** 2)
+def lattice_stiffness(horizon: float, dx: float, partial_volume: str) -> float:
+    """C11 of the PD bonds of an interior lattice node under a uniform strain, over the
+    continuum's E/(1 − ν²) = 9E/8 (plane stress, ν = 1/3): how much stiffer the discrete family is
+    than the micromodulus assumes (dimensionless; < 1 when it is softer; REFERENCE.md §1 gives
+    0.9743 for full volumes at δ = 4Δx). ``horizon``, ``dx`` in m.
+
+    Closed form, in float64: under u = (εx, 0) a bond along the unit vector e has the linearised
+    stretch s = ε e_x², so a node's half family stores Σ ½ c0 V² β |ξ| s² (its share of the
+    bonds), against ½ (9E/8) ε² V in the continuum. With c0 = 9E/(π t δ³) and V = t Δx², E and
+    t cancel: the ratio is 8 Δx² / (π δ³) Σ β |ξ| e_x⁴ over the half family.
+    """
+    off = np.asarray(half_offsets(horizon, dx, partial_volume), float)
+    length = np.hypot(off[:, 0], off[:, 1]) * dx
+    beta = volume_factor(length, horizon, dx, partial_volume)
+    e_x = off[:, 0] * dx / length
+    return float(8.0 * dx * dx / (math.pi * horizon**3) * np.sum(beta * length * e_x**4))
 
 
 @jax.jit
@@ -185,7 +185,7 @@ class AdaptiveDivision:
         self.load = (grid(np.zeros(shape) if load is None else load), zeros_a)
         self.free = (grid(~mask), jnp.ones_like(zeros_a))
         self.velocity = (grid(np.where(mask, vel, 0.0)), zeros_a)
-        scale = lattice_stiffness(material, horizon, dx, partial_volume) if options.lattice_stiffness else 1.0
+        scale = lattice_stiffness(horizon, dx, partial_volume) if options.lattice_stiffness else 1.0
         self.xfe_material = eqx.tree_at(lambda m: m.E, material, np.asarray(float(material.E) * scale))
         self.k_e = jnp.asarray(jax.jit(q4_stiffness, static_argnums=4)(self.xfe_material.E, material.nu, dx,
                                                                        material.thickness, True), self.dtype)

@@ -21,6 +21,7 @@ Dofs are ``(u (2, ny, nx), a (capacity, 2))`` (m), like :class:`~jaxpd.xfem.XFEM
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -33,6 +34,8 @@ from jaxpd.pd.force import PDForce
 from jaxpd.schedule import Schedule
 from jaxpd.xfem.enrichment import Enrichment, stiffness_action
 from jaxpd.xfem.model import AbstractLumpedModel, cut_elements
+
+_read_slots = jax.jit(SlotHistory.of)  # one program (eagerly, each of its operations compiles apart)
 
 
 class AdaptiveModel(AbstractLumpedModel):
@@ -123,7 +126,7 @@ class AdaptiveModel(AbstractLumpedModel):
 
     def slotted(self, lattice_history) -> SlotHistory:
         """The model's history from a whole lattice's ``(n_off, ny+2P, nx+2P)``: its slots read out."""
-        return SlotHistory.of(jnp.asarray(lattice_history), self.slot_stores, self.rule.broken(self.dtype))
+        return _read_slots(jnp.asarray(lattice_history), self.slot_stores, self.rule.broken(self.dtype))
 
     def grid_displacement(self, dofs) -> jnp.ndarray:
         """Nodal displacement ``(..., 2, ny, nx)`` (m): the standard dofs (ψ_i(x_i) = 0)."""

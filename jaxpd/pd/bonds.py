@@ -38,7 +38,7 @@ def offset_passes(n_offsets: int, most: int = MAX_OFFSETS_PER_PASS) -> tuple[ran
     return tuple(range(a, b) for a, b in zip(edges[:-1], edges[1:]))
 
 
-def _volume_factor(length: np.ndarray, horizon: float, dx: float, mode: str) -> np.ndarray:
+def volume_factor(length: np.ndarray, horizon: float, dx: float, mode: str) -> np.ndarray:
     """Fraction β of the partner cell's volume inside the horizon (dimensionless)."""
     if mode == "full":
         return np.ones_like(length)
@@ -272,7 +272,7 @@ def build_family(
         alive.append(fam & ~cut)
     off = np.array(offsets, float)
     length = np.hypot(off[:, 0], off[:, 1]) * lattice.dx
-    beta = _volume_factor(length, horizon, lattice.dx, partial_volume)
+    beta = volume_factor(length, horizon, lattice.dx, partial_volume)
     volume = lattice.volume
     fam = BondFamily(
         offsets=tuple(offsets),
