@@ -12,10 +12,17 @@ Conventions used throughout jaxpd:
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
 from jaxpd.checks import require, require_positive
+
+
+def _read_only(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    for a in arrays:
+        a.flags.writeable = False
+    return arrays
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,15 +84,23 @@ class Lattice:
         return self.ny * self.dx
 
     def coordinates(self) -> tuple[np.ndarray, np.ndarray]:
-        """Node coordinates ``(x, y)``, each ``(ny, nx)`` (m)."""
-        x = self.origin[0] + (np.arange(self.nx) + 0.5) * self.dx
-        y = self.origin[1] + (np.arange(self.ny) + 0.5) * self.dx
-        return np.meshgrid(x, y, indexing="xy")
+        """Node coordinates ``(x, y)``, each ``(ny, nx)`` (m), read-only (computed once per lattice)."""
+        return self._coordinates
 
     def points(self) -> np.ndarray:
-        """Node coordinates as ``(ny * nx, 2)`` (m), row-major (x fastest)."""
+        """Node coordinates as ``(ny * nx, 2)`` (m), row-major (x fastest), read-only (computed once)."""
+        return self._points
+
+    @functools.cached_property
+    def _coordinates(self) -> tuple[np.ndarray, np.ndarray]:
+        x = self.origin[0] + (np.arange(self.nx) + 0.5) * self.dx
+        y = self.origin[1] + (np.arange(self.ny) + 0.5) * self.dx
+        return _read_only(*np.meshgrid(x, y, indexing="xy"))
+
+    @functools.cached_property
+    def _points(self) -> np.ndarray:
         x, y = self.coordinates()
-        return np.stack([x.ravel(), y.ravel()], axis=1)
+        return _read_only(np.stack([x.ravel(), y.ravel()], axis=1))[0]
 
     # --- point sets -----------------------------------------------------------------
     def box(self, xmin=-np.inf, xmax=np.inf, ymin=-np.inf, ymax=np.inf) -> np.ndarray:
