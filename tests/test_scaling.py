@@ -124,6 +124,58 @@ def test_two_devices_give_one_device_results_bitwise_coupled(tmp_path):
     _assert_bitwise(_two_devices(tmp_path, "coupled")["coupled"])
 
 
+# A child process with three CPU devices: a coupled plate whose pre-crack crosses the slab cuts
+# of the XFE window, its force and stiffness action on one device and on three.
+XFE_SLABS = textwrap.dedent("""
+    import json
+    import equinox as eqx
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    import numpy as np
+    import jaxpd
+    from jaxpd.run.devices import shard
+    lattice = jaxpd.Lattice(nx=60, ny=20, dx=1e-3, thickness=1e-3)
+    crack = jaxpd.Segment((0.0, 10e-3), (45e-3, 10e-3))
+    load = jaxpd.traction_load(lattice, "top", 5e6) + jaxpd.traction_load(lattice, "bottom", 5e6)
+    model, history = jaxpd.build_coupled_model(lattice, jaxpd.duran50(), 3e-3, 40e-3, cracks=(crack,), load=load,
+                                               dtype="float64", power_iterations=30)
+    sim = jaxpd.make_simulation("plate", model, history, lattice=lattice, dt=1e-8, t_end=1e-8, dump_interval=1e-8)
+    split = shard(sim, 3)
+    slabs = split.model.xfe_slabs
+    nodes = np.asarray(slabs.local.heaviside.nodes)
+    ny, width = slabs.local.shape
+    rng = np.random.default_rng(0)
+    dofs = tuple(rng.normal(0.0, 1e-6, m.shape) for m in sim.model.mass)
+    force = eqx.filter_jit(lambda m, d, h: m.internal_force(d, h)[0])
+    stiffness = eqx.filter_jit(lambda m, d, h: m.stiffness(d, h))
+    same = lambda a, b: all(bool(np.array_equal(x, y)) for x, y in zip(a, b))
+    print(json.dumps(dict(
+        window=int(sim.model.enrichment.shape[1]), width=width - 2, devices=int(nodes.shape[0]),
+        cut=int((np.asarray(sim.model.enrichment.heaviside.nodes)[:, 0] < sim.model.enrichment.shape[0]
+                 * sim.model.enrichment.shape[1]).sum()),
+        held=int((nodes[:, :, 0] < ny * width).sum()),
+        split=str(slabs.local.heaviside.stiffness.sharding.spec),
+        force=same(force(sim.model, dofs, sim.state.bonds), force(split.model, dofs, split.state.bonds)),
+        stiffness=same(stiffness(sim.model, dofs, sim.state.bonds), stiffness(split.model, dofs, split.state.bonds)),
+        scaled=same(stiffness(sim.model.with_parameters(E=70e9), dofs, sim.state.bonds),
+                    stiffness(split.model.with_parameters(E=70e9), dofs, split.state.bonds)))))
+""")
+
+
+def test_the_xfe_elements_are_split_with_their_columns():
+    """The coupled model's XFE part on three devices: each holds the elements of its columns (those
+    cut by a slab boundary on both), and the force and stiffness action are bitwise one device's."""
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=3")
+    proc = subprocess.run([sys.executable, "-c", XFE_SLABS], capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    r = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert r["devices"] == 3 and r["width"] == -(-r["window"] // 3), r
+    assert r["split"] == "P('x',)", r
+    # the cut elements along y = 10 mm; the two slab cuts each give one element to both neighbours
+    assert r["cut"] == 40 and r["held"] == r["cut"] + 2, r
+    assert r["force"] and r["stiffness"] and r["scaled"], r
+
+
 def test_shard_refuses_too_many_devices_for_the_plate():
     sim = jaxpd.branching(1, t_end=1e-6)
     with pytest.raises(ValueError, match=r"devices must be in \[1, 1\]"):

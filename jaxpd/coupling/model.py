@@ -41,6 +41,7 @@ from jaxpd.xfem.enrichment import Enrichment, build_enrichment
 from jaxpd.xfem.enrichment import stiffness_action as xfe_stiffness
 from jaxpd.xfem.mass import lumped_mass
 from jaxpd.xfem.model import AbstractLumpedModel, cut_elements
+from jaxpd.xfem.slabs import SlabbedXFE, slab_xfe
 from jaxpd.xfem.stability import model_critical_dt
 
 
@@ -77,6 +78,8 @@ class CoupledModel(AbstractLumpedModel):
     - ``critical_dt``: stable step (s): min of the PD Silling–Askari step and 0.95 × the
       power-iteration estimate of 2/sqrt(λ_max(M⁻¹K)) of the coupled operator.
     - ``schedule``: loads and velocities that vary in time, or None.
+    - ``xfe_slabs``: the XFE elements' stiffness action split into column slabs over devices
+      (:mod:`jaxpd.xfem.slabs`, set by :func:`jaxpd.shard`), or None on one device.
     """
 
     material: Material
@@ -93,6 +96,7 @@ class CoupledModel(AbstractLumpedModel):
     velocity: tuple
     critical_dt: jnp.ndarray
     schedule: Schedule | None = None
+    xfe_slabs: SlabbedXFE | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -114,8 +118,11 @@ class CoupledModel(AbstractLumpedModel):
     def _combine(self, k_pd, dofs):
         """K d on the three dof blocks from the PD window's K u (``k_pd``) and the XFE elements."""
         left, right, a = dofs
-        k_x, k_a = xfe_stiffness(self._xfe_input(left, right), a, self.element_stiffness, self.enrichment,
-                                 self.xfe_rows)
+        window = self._xfe_input(left, right)
+        if self.xfe_slabs is None:
+            k_x, k_a = xfe_stiffness(window, a, self.element_stiffness, self.enrichment, self.xfe_rows)
+        else:
+            k_x, k_a = self.xfe_slabs(window, a)
         r0, r1, c0, c1 = self.xfe_box
         split = self.pd_box[2]
         n_left = min(c1, split) - c0 if c0 < split else 0
@@ -154,6 +161,18 @@ class CoupledModel(AbstractLumpedModel):
         split = self.pd_box[2]
         return (grid[..., :split], grid[..., split:],
                 jnp.zeros(grid.shape[:-3] + (self.enrichment.capacity, 2), grid.dtype))
+
+    def split_xfe(self, mesh) -> "CoupledModel":
+        """This model with its XFE elements' stiffness action split into column slabs over the
+        1-D device ``mesh`` (:mod:`jaxpd.xfem.slabs`; the results stay bitwise)."""
+        return dataclasses.replace(self, xfe_slabs=slab_xfe(self.element_stiffness, self.enrichment, self.xfe_rows,
+                                                            mesh))
+
+    def _scale_elements(self, E):
+        model = super()._scale_elements(E)
+        if self.xfe_slabs is None:
+            return model
+        return dataclasses.replace(model, xfe_slabs=self.xfe_slabs.scaled(self._stiffness_ratio(E)))
 
     def with_parameters(self, *, E=None, s_c=None, G_c=None, load_scale=None) -> "CoupledModel":
         pd, material = self.pd.with_parameters(self.material, E=E, s_c=s_c, G_c=G_c)

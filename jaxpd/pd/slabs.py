@@ -15,7 +15,6 @@ Slab arrays are stacked on a leading device axis, ``(n, ...)``, and sharded alon
 from __future__ import annotations
 
 import functools
-import math
 from functools import partial
 
 import equinox as eqx
@@ -27,19 +26,11 @@ from jax.sharding import PartitionSpec as P
 
 from jaxpd.arrays import put
 from jaxpd.checks import require
+from jaxpd.column_slabs import AXIS, ColumnSlabs, slab_width
 from jaxpd.materials import Material
 from jaxpd.pd.bonds import BondFamily
 from jaxpd.pd.breaking import BreakingRule
 from jaxpd.pd.force import PDForce
-
-#: The mesh axis the columns are split over.
-AXIS = "x"
-
-
-def slab_width(nx: int, n_devices: int) -> int:
-    """Columns per slab, ceil(nx / n_devices)."""
-    return math.ceil(nx / n_devices)
-
 
 def to_slabs(extended: np.ndarray, halo: int, width: int, n_devices: int, fill=0) -> np.ndarray:
     """``(..., ny+2P, nx+2P)`` extended-grid array → ``(n, ..., ny+2P, width+2P)`` slabs (host);
@@ -76,7 +67,7 @@ def _joiner(mesh: Mesh, halo: int, nx: int, fill=0):
     return jax.jit(partial(from_slabs, halo=halo, nx=nx, fill=fill), out_shardings=NamedSharding(mesh, P()))
 
 
-class SlabbedPDForce(eqx.Module):
+class SlabbedPDForce(ColumnSlabs):
     """A :class:`~jaxpd.pd.PDForce` split into column slabs over ``mesh`` (same methods, same
     results to the bit; the bond history is ``(n, n_off, ny+2P, w+2P)``, see the module).
 
@@ -85,17 +76,10 @@ class SlabbedPDForce(eqx.Module):
     - ``local``: the force of every slab, stacked: ``bonds.family`` and ``bonds.breakable``
       ``(n, n_off, ny+2P, w+2P)``, ``rows`` ``(n, ny, w)``; the per-offset arrays, s_c and the
       horizon are the window's.
-    - ``mesh``: static, a 1-D mesh with axis ``"x"`` of ``n`` devices; ``nx``: static, the
-      window's columns.
+    - ``mesh``, ``nx``: as :class:`~jaxpd.column_slabs.ColumnSlabs`.
     """
 
     local: PDForce
-    mesh: Mesh = eqx.field(static=True)
-    nx: int = eqx.field(static=True)
-
-    @property
-    def n_devices(self) -> int:
-        return self.mesh.shape[AXIS]
 
     @property
     def width(self) -> int:
@@ -148,10 +132,8 @@ class SlabbedPDForce(eqx.Module):
     def _padded(self, u_block: jnp.ndarray, bonds: BondFamily) -> jnp.ndarray:
         """A slab's ``(2, ny, w)`` displacement with 2P columns of each neighbour (zeros past the
         plate's edges) and the 2P rows of :meth:`BondFamily.pad`: ``(2, ny + 4P, w + 4P)``."""
-        q, n = 2 * bonds.halo, self.n_devices
-        from_left = jax.lax.ppermute(u_block[..., -q:], AXIS, [(d, d + 1) for d in range(n - 1)])
-        from_right = jax.lax.ppermute(u_block[..., :q], AXIS, [(d + 1, d) for d in range(n - 1)])
-        up = jnp.concatenate([from_left, u_block, from_right], axis=-1)
+        q = 2 * bonds.halo
+        up = self.with_neighbours(u_block, q)
         return jnp.pad(up, ((0, 0), (q, q), (0, 0)), mode="wrap" if bonds.periodic_y else "constant")
 
     def _owned(self, bonds: BondFamily, dtype) -> jnp.ndarray:

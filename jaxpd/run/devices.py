@@ -1,9 +1,10 @@
 """Where a run's arrays live: one plate split into column slabs over the devices of one or more
-processes (:mod:`jaxpd.pd.slabs`), and its states moved between that layout and one device's.
+processes (:mod:`jaxpd.pd.slabs`, and :mod:`jaxpd.xfem.slabs` for a coupled model's XFE
+elements), and its states moved between that layout and one device's.
 
-The bond arrays, the memory of a PD run, are split. The dof fields (``(2, ny, columns)`` grid
-blocks) are split in columns when the devices divide their columns, else replicated, as are the
-coupled model's XFE arrays and enriched dofs: every device holds and steps those (docs/scaling.md).
+The bond arrays, the memory of a PD run, are split, and so are the coupled model's XFE elements.
+The dof fields (``(2, ny, columns)`` grid blocks) are split in columns when the devices divide
+their columns, else replicated, as is the enriched-dof table (docs/scaling.md).
 """
 
 from __future__ import annotations
@@ -19,7 +20,9 @@ from jax.sharding import PartitionSpec as P
 
 from jaxpd.arrays import put
 from jaxpd.checks import require
-from jaxpd.pd.slabs import AXIS, SlabbedPDForce, slab_force
+from jaxpd.coupling import CoupledModel
+from jaxpd.column_slabs import AXIS
+from jaxpd.pd.slabs import SlabbedPDForce, slab_force
 from jaxpd.run.simulation import Simulation
 from jaxpd.solve import State
 
@@ -57,7 +60,8 @@ def shard(sim: Simulation, devices=None) -> Simulation:
     """``sim`` with its plate split over ``devices`` (see :func:`spatial_mesh`), for :func:`jaxpd.run`.
 
     Damage, broken bonds and the saved fields are bitwise those of one device. The model needs PD
-    bonds (``pd_window()``); one device gives ``sim`` back. ValueError when a slab would be
+    bonds (``pd_window()``); a coupled model's XFE elements are split too. One device gives
+    ``sim`` back. ValueError when a slab would be
     narrower than two horizons. Works the same across processes started with
     :func:`start_processes`, each building the same ``sim``.
     """
@@ -72,6 +76,8 @@ def shard(sim: Simulation, devices=None) -> Simulation:
     rest = eqx.tree_at(lambda m: m.pd, sim.model, None)
     model = eqx.tree_at(lambda m: m.pd, jax.tree.map(lambda a: put(a, sharding(a)), rest), force,
                         is_leaf=lambda x: x is None)
+    if isinstance(model, CoupledModel):
+        model = model.split_xfe(mesh)
     return dataclasses.replace(sim, model=model, state=_place(sim.state, sharding, history), mesh=mesh)
 
 

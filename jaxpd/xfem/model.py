@@ -46,10 +46,14 @@ class AbstractLumpedModel(AbstractModel):
         """``(grid, 0)``: nodal dofs ``grid`` ``(..., 2, ny, nx)``, enriched dofs 0 ``(..., capacity, 2)``."""
         return grid, jnp.zeros(grid.shape[:-3] + (self.enrichment.capacity, 2), grid.dtype)
 
+    def _stiffness_ratio(self, E) -> jnp.ndarray:
+        """E / E_now: the factor of every element stiffness at Young's modulus ``E`` (Pa)."""
+        return jnp.asarray(E, self.dtype) / jnp.asarray(self.material.E, self.dtype)
+
     def _scale_elements(self, E):
         """The model with every element stiffness (standard and enriched, all ∝ E at fixed ν)
         scaled to Young's modulus ``E`` (Pa), and its stable step by sqrt(E_old / E)."""
-        ratio = jnp.asarray(E, self.dtype) / jnp.asarray(self.material.E, self.dtype)
+        ratio = self._stiffness_ratio(E)
         e = self.enrichment
         return eqx.tree_at(
             lambda m: (m.element_stiffness, m.enrichment.heaviside.stiffness, m.enrichment.tip.stiffness,
