@@ -28,15 +28,20 @@ import numpy as np
 
 from jaxpd.checks import require
 
-#: The fewest slots a pass evaluates; the passes double from it up to the capacity.
+#: The fewest slots a pass evaluates; the passes grow from it by ``PASS_GROWTH`` up to the capacity.
 SMALLEST_PASS = 512
+#: Each pass size over the one before: every size is one more branch of the stepping program to
+#: compile (docs/adaptive.md: 4 gives 512, 2,048, 6,272 for the default capacity, 0.7 s less compile
+#: than doubling's five sizes, for passes up to four times the slots they fill).
+PASS_GROWTH = 4
 
 
 def pass_sizes(capacity: int) -> tuple[int, ...]:
-    """The slot counts a pass may evaluate, ``SMALLEST_PASS`` doubled up to ``capacity`` (its last)."""
+    """The slot counts a pass may evaluate, ``SMALLEST_PASS`` times powers of ``PASS_GROWTH`` up
+    to ``capacity`` (its last)."""
     sizes = [min(SMALLEST_PASS, capacity)]
     while sizes[-1] < capacity:
-        sizes.append(min(2 * sizes[-1], capacity))
+        sizes.append(min(PASS_GROWTH * sizes[-1], capacity))
     return tuple(sizes)
 
 
