@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import warnings
 
+import jax
 import numpy as np
 
 
@@ -22,6 +23,13 @@ def require(condition: bool, message: str) -> None:
     """Raise ``ValueError(message)`` unless ``condition``."""
     if not condition:
         raise ValueError(message)
+
+
+def require_dtype_enabled(dtype) -> None:
+    """``dtype`` is one JAX computes in as it is: float64 needs ``jax_enable_x64`` (checked
+    without creating an array, so nothing compiles)."""
+    require(jax.dtypes.canonicalize_dtype(dtype) == np.dtype(dtype),
+            "dtype float64 needs 64-bit JAX: call jax.config.update('jax_enable_x64', True) first")
 
 
 def _concrete(name: str, value, requirement: str):

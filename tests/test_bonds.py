@@ -18,6 +18,21 @@ def test_interior_node_has_48_bonds_at_m4():
     assert n[0, 0] < n[0, 15] < 48  # corner and edge nodes have fewer bonds
 
 
+@pytest.mark.parametrize("periodic_y", [False, True])
+def test_bonded_nodes_on_the_host_are_those_with_a_family_bond(periodic_y):
+    """BondFamily.bonded (host numpy) is n_family() > 0: a plate with a hole and a body edge, where
+    some nodes have no bond at all, and a strip periodic in y."""
+    lattice = jaxpd.Lattice(nx=30, ny=30, dx=1e-3, thickness=1e-3)
+    x, y = lattice.coordinates()
+    exists = np.hypot(x - 15e-3, y - 15e-3) > 5e-3
+    exists[:, :3] = False
+    fam, _ = jaxpd.build_family(lattice, 3e-3, 1.0, exists=exists, periodic_y=periodic_y)
+    bonded = fam.bonded()
+    assert bonded.dtype == bool and bonded.shape == lattice.shape
+    np.testing.assert_array_equal(bonded, np.asarray(fam.n_family()) > 0)
+    assert not bonded.all() and bonded.any()
+
+
 def test_linear_partial_volume_reaches_68_neighbours():
     assert 2 * len(half_offsets(4e-3, 1e-3, "linear")) == 68
 

@@ -180,11 +180,11 @@ class AdaptiveDivision:
         shape = (2,) + lattice.shape
         mask, vel = velocity_bc if velocity_bc is not None else (np.zeros(shape, bool), np.zeros(shape))
         mask = np.asarray(mask, bool) | ~self.body[None]
-        zeros_a = jnp.zeros((self.dof_capacity, 2), self.dtype)
-        grid = lambda f: jnp.asarray(np.broadcast_to(f, shape), self.dtype)  # noqa: E731
-        self.load = (grid(np.zeros(shape) if load is None else load), zeros_a)
-        self.free = (grid(~mask), jnp.ones_like(zeros_a))
-        self.velocity = (grid(np.where(mask, vel, 0.0)), zeros_a)
+        zeros_a = np.zeros((self.dof_capacity, 2), self.dtype)
+        grid = lambda f: np.asarray(np.broadcast_to(f, shape), self.dtype)  # noqa: E731
+        self.load, self.free, self.velocity = jax.device_put((  # converted on the host: nothing to compile
+            (grid(np.zeros(shape) if load is None else load), zeros_a), (grid(~mask), np.ones_like(zeros_a)),
+            (grid(np.where(mask, vel, 0.0)), zeros_a)))
         scale = lattice_stiffness(horizon, dx, partial_volume) if options.lattice_stiffness else 1.0
         self.xfe_material = eqx.tree_at(lambda m: m.E, material, np.asarray(float(material.E) * scale))
         self.k_e = jnp.asarray(jax.jit(q4_stiffness, static_argnums=4)(self.xfe_material.E, material.nu, dx,
@@ -192,7 +192,7 @@ class AdaptiveDivision:
         self._mass = jax.jit(lumped_mass)
         self._elements: dict = {}  # Heaviside element stiffness and mass, kept over switches
         whole = PDForce(bonds=family, s_c=self.s_c, horizon=jnp.asarray(self.horizon, self.dtype),
-                        rows=jnp.ones(lattice.shape, self.dtype), rule=rule)
+                        rows=jax.device_put(np.ones(lattice.shape, self.dtype)), rule=rule)
         lattice_history = rule.initial(alive, self.dtype)
         self.pd, _, _ = self._divide(whole, lattice_history)
         self.model, self.layout = self._assemble(self.pd, critical_dt=np.asarray(0.0))
@@ -322,7 +322,7 @@ class AdaptiveDivision:
         """min(Silling–Askari PD step, 0.95 × the power-iteration limit of the first layout) (s)."""
         pd_dt = self.family.stable_dt(float(self.material.rho) * self.lattice.volume)
         rng = np.random.default_rng(0)
-        x0 = tuple(jnp.asarray(rng.standard_normal(m.shape), self.dtype) for m in model.mass)
+        x0 = jax.device_put(tuple(np.asarray(rng.standard_normal(m.shape), self.dtype) for m in model.mass))
         fixed = dataclasses.replace(model, fixed_pass=int(model.slot_pass))  # one pass to compile
         power = float(model_critical_dt(fixed, history, x0, 200))
         return min(pd_dt, 0.95 * power)

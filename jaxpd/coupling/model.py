@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy import ndimage
 
-from jaxpd.checks import require, require_model_inputs, require_positive, require_shape
+from jaxpd.checks import require, require_dtype_enabled, require_model_inputs, require_positive, require_shape
 from jaxpd.geometry import Lattice, Segment
 from jaxpd.materials import Material, critical_stretch, micromodulus
 from jaxpd.model import REGIONS, scale_loads
@@ -287,8 +287,7 @@ def build_coupled_model(
     if s_c is not None:
         require_positive("s_c", s_c)
     require_model_inputs(lattice.shape, no_fail=no_fail, load=load, velocity_bc=velocity_bc)
-    require(jnp.zeros((), dtype).dtype == dtype,
-            "dtype float64 needs 64-bit JAX: call jax.config.update('jax_enable_x64', True) first")
+    require_dtype_enabled(dtype)
     body = np.ones(lattice.shape, bool) if exists is None else np.asarray(exists, bool)
     require_shape("exists", body, lattice.shape)
     pd_nodes = _pd_nodes(lattice, pd_region, body)
@@ -331,26 +330,26 @@ def build_coupled_model(
     window_mass[xfe_rows] = np.asarray(m_u)[xfe_rows]
     mask, vel = velocity_bc if velocity_bc is not None else (np.zeros(shape, bool), np.zeros(shape))
     mask = np.asarray(mask, bool) | ~body[None]  # nodes outside the body stay at rest
-    zeros_a = jnp.zeros((enrichment.capacity, 2), dtype)
+    zeros_a = np.zeros((enrichment.capacity, 2), dtype)
     bonded_to_xfe = bonded_to(xfe_nodes, family.offsets)
 
     def blocks(field, enriched):  # a (2, ny, nx) host field and an enriched block as the three dof blocks
-        field = jnp.asarray(np.broadcast_to(field, shape), dtype)
+        field = np.asarray(np.broadcast_to(field, shape), dtype)
         return field[:, :, :c0], field[:, :, c0:], enriched
 
-    model = CoupledModel(
-        material=material, pd_box=pd_window, xfe_box=xfe_window, pd=pd, element_stiffness=k_e,
-        enrichment=enrichment, xfe_rows=jnp.asarray(xfe_rows, dtype),
-        kinds=jnp.asarray(region_kinds(pd_nodes, xfe_nodes, coupling_elements, bonded_to_xfe)),
-        mass=blocks(grid_mass, jnp.broadcast_to(m_a[:, None], zeros_a.shape).astype(dtype)),
+    fields = jax.device_put(dict(  # built and converted on the host: one transfer, nothing to compile
+        xfe_rows=np.asarray(xfe_rows, dtype),
+        kinds=region_kinds(pd_nodes, xfe_nodes, coupling_elements, bonded_to_xfe),
+        mass=blocks(grid_mass, np.broadcast_to(np.asarray(m_a)[:, None], zeros_a.shape).astype(dtype)),
         load=blocks(np.zeros(shape) if load is None else load, zeros_a),
-        free=blocks(~mask, jnp.ones_like(zeros_a)),
+        free=blocks(~mask, np.ones_like(zeros_a)),
         velocity=blocks(np.where(mask, vel, 0.0), zeros_a),
-        critical_dt=np.asarray(0.0),
-    )
+    ))
+    model = CoupledModel(material=material, pd_box=pd_window, xfe_box=xfe_window, pd=pd, element_stiffness=k_e,
+                         enrichment=enrichment, critical_dt=np.asarray(0.0), **fields)
     history = rule.initial(intact, dtype)
     pd_dt = family.stable_dt(float(material.rho) * lattice.volume)
     rng = np.random.default_rng(0)  # a random start holds the highest mode (host numbers: nothing to compile)
-    x0 = blocks(rng.standard_normal(shape), jnp.asarray(rng.standard_normal(zeros_a.shape), dtype))
+    x0 = jax.device_put(blocks(rng.standard_normal(shape), np.asarray(rng.standard_normal(zeros_a.shape), dtype)))
     power_dt = float(model_critical_dt(model, history, x0, power_iterations))
     return dataclasses.replace(model, critical_dt=np.asarray(min(pd_dt, 0.95 * power_dt))), history

@@ -156,7 +156,7 @@ class BondFamily(eqx.Module):
             ny = field.shape[-2] - 2 * p
             rows = field[..., p : p + ny, :]
             widths = [(0, 0)] * (field.ndim - 2) + [(p, p), (0, 0)]
-            field = jnp.pad(rows, widths, mode="wrap")
+            field = (np.pad if isinstance(field, np.ndarray) else jnp.pad)(rows, widths, mode="wrap")
         return self.interior(field, -di, -dj)
 
     def stretch(self, u: jnp.ndarray, n: int) -> jnp.ndarray:
@@ -183,6 +183,13 @@ class BondFamily(eqx.Module):
     def n_family(self) -> jnp.ndarray:
         """Number of family bonds of every node, ``(ny, nx)``."""
         return self.count(self.family)
+
+    def bonded(self) -> np.ndarray:
+        """``(ny, nx)`` bool, host: the nodes with a family bond at either end (``n_family() > 0``,
+        without compiling anything)."""
+        family = np.asarray(self.family)
+        ends = (self.interior(family[n]) | self.reaction(family[n], di, dj) for n, (di, dj) in enumerate(self.offsets))
+        return np.logical_or.reduce(list(ends))
 
     def count(self, weights: jnp.ndarray) -> jnp.ndarray:
         """Sum over both ends of per-bond weights ``(n_off, ny+2P, nx+2P)``, per node ``(ny, nx)``.
@@ -277,11 +284,12 @@ def build_family(
     fam = BondFamily(
         offsets=tuple(offsets),
         halo=p,
-        unit=jnp.asarray(off * lattice.dx / length[:, None], dtype),
-        length=jnp.asarray(length, dtype),
-        stiffness=jnp.asarray(micromodulus, dtype) * jnp.asarray(volume * volume * beta, dtype),
-        family=jnp.asarray(np.stack(family)),
-        breakable=jnp.asarray(np.stack(breakable)),
+        unit=np.asarray(off * lattice.dx / length[:, None], dtype),
+        length=np.asarray(length, dtype),
+        stiffness=np.asarray(micromodulus, dtype) * np.asarray(volume * volume * beta, dtype),
+        family=np.stack(family),
+        breakable=np.stack(breakable),
         periodic_y=periodic_y,
     )
+    fam = jax.device_put(fam)  # one transfer, no compile (the dtype conversions and products above are on the host)
     return fam, np.stack(alive)

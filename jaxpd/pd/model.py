@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxpd.checks import require, require_model_inputs, require_positive, require_shape
+from jaxpd.checks import require, require_dtype_enabled, require_model_inputs, require_positive, require_shape
 from jaxpd.geometry import Lattice, Segment
 from jaxpd.materials import Material, critical_stretch, micromodulus
 from jaxpd.model import REGIONS, AbstractModel, scale_loads
@@ -80,12 +81,11 @@ class PDModel(AbstractModel):
 
     def region(self) -> np.ndarray:
         """PD, except lattice nodes without bonds (outside the body: a hole, sweep padding)."""
-        bonded = np.asarray(self.pd.bonds.n_family()) > 0
-        return np.where(bonded, REGIONS["pd"], REGIONS["outside"]).astype(np.int8)
+        return np.where(self.pd.bonds.bonded(), REGIONS["pd"], REGIONS["outside"]).astype(np.int8)
 
     def counts(self) -> dict:
         return dict(n_bonds=int(np.asarray(self.pd.bonds.family).sum()),
-                    n_pd_nodes=int((np.asarray(self.pd.bonds.n_family()) > 0).sum()), n_xfe_nodes=0,
+                    n_pd_nodes=int(self.pd.bonds.bonded().sum()), n_xfe_nodes=0,
                     n_cut_elements=0)
 
 
@@ -145,10 +145,7 @@ def build_model(
     """
     dtype = jnp.dtype(dtype)
     require(dtype in (jnp.dtype("float32"), jnp.dtype("float64")), f"dtype must be float32 or float64, got {dtype}")
-    require(
-        jnp.zeros((), dtype).dtype == dtype,
-        "dtype float64 needs 64-bit JAX: call jax.config.update('jax_enable_x64', True) first",
-    )
+    require_dtype_enabled(dtype)
     require(
         abs(float(material.thickness) - lattice.thickness) <= 1e-12,
         f"lattice thickness {lattice.thickness} m must equal the material thickness {float(material.thickness)} m",
@@ -168,16 +165,14 @@ def build_model(
         mask = np.asarray(mask, bool) | ~np.asarray(exists, bool)[None]
         vel = np.where(np.asarray(exists, bool)[None], vel, 0.0)
     force = PDForce(bonds=family, s_c=jnp.asarray(critical_stretch(material, horizon), dtype),
-                    horizon=jnp.asarray(horizon, dtype), rows=jnp.ones(lattice.shape, dtype), rule=rule)
+                    horizon=jnp.asarray(horizon, dtype), rows=jax.device_put(np.ones(lattice.shape, dtype)), rule=rule)
     if s_c is not None:
         force, material = force.with_parameters(material, s_c=s_c)
-    model = PDModel(
-        material=material,
-        pd=force,
-        mass=jnp.full(shape, material.rho * lattice.volume, dtype),
-        load=jnp.asarray(np.zeros(shape) if load is None else load, dtype),
-        free=jnp.asarray(~np.asarray(mask, bool), dtype),
-        velocity=jnp.asarray(np.where(mask, vel, 0.0), dtype),
-        schedule=schedule,
-    )
+    fields = jax.device_put(dict(  # built and converted on the host: one transfer, nothing to compile
+        mass=np.full(shape, np.asarray(material.rho * lattice.volume), dtype),
+        load=np.asarray(np.zeros(shape) if load is None else load, dtype),
+        free=np.asarray(~np.asarray(mask, bool), dtype),
+        velocity=np.asarray(np.where(mask, vel, 0.0), dtype),
+    ))
+    model = PDModel(material=material, pd=force, schedule=schedule, **fields)
     return model, rule.initial(intact, dtype)

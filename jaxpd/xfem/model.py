@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxpd.schedule import Schedule
-from jaxpd.checks import require
+from jaxpd.checks import require, require_dtype_enabled
 from jaxpd.geometry import Lattice, Segment
 from jaxpd.materials import Material
 from jaxpd.model import REGIONS, AbstractModel, scale_loads
@@ -149,8 +149,7 @@ def build_xfem_model(
     ``(2, ny, nx)``, standard dofs driven at a constant velocity (m/s). Enriched dofs are free.
     """
     dtype = jnp.dtype(dtype)
-    require(jnp.zeros((), dtype).dtype == dtype,
-            "dtype float64 needs 64-bit JAX: call jax.config.update('jax_enable_x64', True) first")
+    require_dtype_enabled(dtype)
     layout = classify(lattice, np.ones((lattice.ny - 1, lattice.nx - 1), bool), list(cracks),
                       tip_enrichment=tip_enrichment)
     enrichment = build_enrichment(layout, material, plane_stress=plane_stress, dtype=dtype)
