@@ -12,6 +12,7 @@ import math
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.sharding import Mesh
 
 #: The mesh axis the columns are split over.
@@ -21,6 +22,16 @@ AXIS = "x"
 def slab_width(nx: int, n_devices: int) -> int:
     """Columns per slab, ceil(nx / n_devices)."""
     return math.ceil(nx / n_devices)
+
+
+def to_slabs(extended: np.ndarray, halo: int, width: int, n_devices: int, fill=0) -> np.ndarray:
+    """``(..., nx + 2 halo)`` columns with ``halo`` columns on each side (an extended grid's
+    ``(..., ny+2P, nx+2P)``, P = ``halo``) → ``(n, ..., width + 2 halo)`` overlapping slabs (host),
+    slab ``d`` starting at column ``d width``; the padding columns of the last slab hold ``fill``."""
+    extended = np.asarray(extended)
+    missing = n_devices * width + 2 * halo - extended.shape[-1]
+    extended = np.pad(extended, [(0, 0)] * (extended.ndim - 1) + [(0, missing)], constant_values=fill)
+    return np.stack([extended[..., d * width : d * width + width + 2 * halo] for d in range(n_devices)])
 
 
 class ColumnSlabs(eqx.Module):

@@ -26,19 +26,11 @@ from jax.sharding import PartitionSpec as P
 
 from jaxpd.arrays import put
 from jaxpd.checks import require
-from jaxpd.column_slabs import AXIS, ColumnSlabs, slab_width
+from jaxpd.column_slabs import AXIS, ColumnSlabs, slab_width, to_slabs
 from jaxpd.materials import Material
 from jaxpd.pd.bonds import BondFamily
 from jaxpd.pd.breaking import BreakingRule
 from jaxpd.pd.force import PDForce
-
-def to_slabs(extended: np.ndarray, halo: int, width: int, n_devices: int, fill=0) -> np.ndarray:
-    """``(..., ny+2P, nx+2P)`` extended-grid array → ``(n, ..., ny+2P, width+2P)`` slabs (host);
-    the padding columns of the last slab hold ``fill``."""
-    extended = np.asarray(extended)
-    missing = n_devices * width + 2 * halo - extended.shape[-1]
-    extended = np.pad(extended, [(0, 0)] * (extended.ndim - 1) + [(0, missing)], constant_values=fill)
-    return np.stack([extended[..., d * width : d * width + width + 2 * halo] for d in range(n_devices)])
 
 
 def to_columns(grid: np.ndarray, width: int, n_devices: int) -> np.ndarray:

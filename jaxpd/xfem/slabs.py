@@ -20,7 +20,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from jaxpd.arrays import put
-from jaxpd.column_slabs import AXIS, ColumnSlabs, slab_width
+from jaxpd.column_slabs import AXIS, ColumnSlabs, slab_width, to_slabs
 from jaxpd.xfem.enrichment import EnrichedBlock, Enrichment, stiffness_action
 
 
@@ -108,11 +108,10 @@ def slab_xfe(element_stiffness, enrichment: Enrichment, row_active, mesh: Mesh) 
     n = mesh.shape[AXIS]
     ny, nx = enrichment.shape
     width = slab_width(nx, n)
-    mask = np.asarray(enrichment.standard_mask)
-    elements = np.pad(mask, ((0, 0), (1, n * width + 1 - mask.shape[1])))  # element column c at c + 1
-    standard = np.stack([elements[:, d * width : d * width + width + 1] for d in range(n)])
-    rows = np.pad(np.asarray(row_active), ((0, 0), (1, n * width + 1 - nx)))
-    row_slabs = np.stack([rows[:, d * width : d * width + width + 2] for d in range(n)])
+    one_each_side = ((0, 0), (1, 1))  # a block holds one column of each neighbour
+    row_slabs = to_slabs(np.pad(np.asarray(row_active), one_each_side), 1, width, n)
+    # the w + 1 elements between a block's w + 2 node columns
+    standard = to_slabs(np.pad(np.asarray(enrichment.standard_mask), one_each_side), 1, width, n)[..., : width + 1]
     dof_node = np.asarray(enrichment.dof_node)
     owner = np.where(dof_node < ny * nx, dof_node % nx // width, -1)
     owned = (owner[None] == np.arange(n)[:, None]).astype(np.asarray(row_active).dtype)
