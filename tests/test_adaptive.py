@@ -18,6 +18,7 @@ from jaxpd.adaptive.tracks import _centred
 from jaxpd.adaptive.verify import switch_consistency
 from jaxpd.adaptive.wake import Wake
 from jaxpd.geometry import Lattice, Segment
+from jaxpd.xfem.cut import EnrichmentLayout
 from jaxpd.grad import tip_observable
 from jaxpd.grad.calibration import calibrate, synthetic_target, tip_history
 from jaxpd.materials import duran50, micromodulus
@@ -176,23 +177,35 @@ def test_jump_dofs_keep_a_linear_field_with_a_jump():
     np.testing.assert_allclose(dofs, np.broadcast_to(jump / 2, dofs.shape), rtol=1e-9)
 
 
-def test_the_element_cache_holds_its_own_arrays():
-    """The Heaviside elements cached between rebuilds own their stiffness and mass (copies, not
-    views that would keep each rebuild's whole block alive: about 100 MB over case 3's switches),
-    and a rebuild from the cache gives the same blocks."""
-    from jaxpd.xfem.enrichment import build_enrichment
+def test_a_rebuild_from_the_element_cache_integrates_nothing_and_gives_the_same_blocks():
+    """The Heaviside elements cached between rebuilds: the first build holds every element once,
+    a second build of the same layout integrates none (no quadrature rule is asked for) and its
+    blocks equal those built without a cache, in float32 and in float64 arithmetic on the host."""
+    from jaxpd.xfem import enrichment
+    from jaxpd.xfem.enrichment import ElementCache, build_enrichment
 
     crack = Segment((0.0, 4.3), (20.0, 8.3))
     lattice, _ = _cracked(crack)
     wake = Wake(lattice)
     wake.add_exact([crack.start, crack.end])
     layout = path_layout(lattice, np.ones((11, 19), bool), wake.pieces())
-    cache = {}
-    blocks = [build_enrichment(layout, duran50(), capacity=80, element_capacity=40, tip_element_capacity=0,
-                               element_cache=cache) for _ in range(2)]
-    assert cache and all(a.base is None for pair in cache.values() for a in pair)
-    for a, b in zip(jax.tree.leaves(blocks[0]), jax.tree.leaves(blocks[1])):
-        np.testing.assert_array_equal(a, b)
+    options = dict(capacity=80, element_capacity=40, tip_element_capacity=0, dtype=np.float32)
+    plain = build_enrichment(layout, duran50(), **options)
+    cache = ElementCache()
+    first = build_enrichment(layout, duran50(), element_cache=cache, **options)
+    assert len(cache) == len(layout.elements) > 0
+    rules = []
+    original = enrichment.element_rule
+    enrichment.element_rule = lambda *args: rules.append(args) or original(*args)
+    try:
+        again = build_enrichment(layout, duran50(), element_cache=cache, **options)
+    finally:
+        enrichment.element_rule = original
+    assert not rules and len(cache) == len(layout.elements)
+    for built in (first, again):
+        for a, b in zip(jax.tree.leaves(plain), jax.tree.leaves(built)):
+            assert a.dtype == b.dtype
+            np.testing.assert_array_equal(a, b)
 
 
 def test_path_layout_rows_match_their_plain_definitions():
@@ -216,6 +229,11 @@ def test_path_layout_rows_match_their_plain_definitions():
             first[r] = piece if first[r] < 0 else first[r]
     assert layout.heaviside_row == rows
     assert np.array_equal(layout.first_piece, first)
+    every = np.arange(len(layout.elements))
+    corners = [[rows[(int(piece), int(n))] for n in element_nodes(layout, int(j), int(i))]
+               for (j, i), piece in zip(layout.elements, layout.element_crack)]
+    assert np.array_equal(layout.heaviside_rows(every), corners)
+    assert np.array_equal(EnrichmentLayout.heaviside_rows(layout, every), corners)  # the generic lookup
 
 
 def test_carried_rows_match_their_plain_definition():

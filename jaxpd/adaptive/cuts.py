@@ -99,6 +99,11 @@ class PathLayout(EnrichmentLayout):
         require(bool(np.all(found)), "a cut element's node has no Heaviside row of its path")
         return at
 
+    def heaviside_rows(self, index: np.ndarray) -> np.ndarray:
+        """:meth:`~jaxpd.xfem.cut.EnrichmentLayout.heaviside_rows`: every corner of a cut
+        element has its path's row (:attr:`corner_rows`)."""
+        return self.corner_rows[index]
+
     @functools.cached_property
     def heaviside_row(self) -> dict[tuple[int, int], int]:
         """``(piece, node) → row`` of the Heaviside rows (the row of the piece's path and node)."""

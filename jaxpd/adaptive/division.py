@@ -49,7 +49,7 @@ from jaxpd.pd.force import PDForce
 from jaxpd.xfem.basis import element_nodes
 from jaxpd.xfem.element import q4_stiffness
 from jaxpd.xfem.cut import signed_distance
-from jaxpd.xfem.enrichment import build_enrichment
+from jaxpd.xfem.enrichment import ElementCache, build_enrichment
 from jaxpd.xfem.mass import lumped_mass
 from jaxpd.xfem.stability import model_critical_dt
 
@@ -190,7 +190,7 @@ class AdaptiveDivision:
         self.k_e = jnp.asarray(jax.jit(q4_stiffness, static_argnums=4)(self.xfe_material.E, material.nu, dx,
                                                                        material.thickness, True), self.dtype)
         self._mass = jax.jit(lumped_mass)
-        self._elements: dict = {}  # Heaviside element stiffness and mass, kept over switches
+        self._elements = ElementCache()  # Heaviside element stiffness and mass, kept over switches
         whole = PDForce(bonds=family, s_c=self.s_c, horizon=jnp.asarray(self.horizon, self.dtype),
                         rows=jax.device_put(np.ones(lattice.shape, self.dtype)), rule=rule)
         lattice_history = rule.initial(alive, self.dtype)

@@ -74,6 +74,15 @@ class EnrichmentLayout:
         rows = zip(np.flatnonzero(sel), self.dof_crack[sel], self.dof_node[sel])
         return {(int(c), int(n)): int(r) for r, c, n in rows}
 
+    def heaviside_rows(self, index: np.ndarray) -> np.ndarray:
+        """``(len(index), 4)`` int: the Heaviside row of each corner of the elements
+        ``elements[index]`` (corners as :func:`~jaxpd.xfem.basis.element_nodes`), -1 where none."""
+        j, i = self.elements[index].T
+        nx = self.lattice.nx
+        nodes = np.stack([j * nx + i, j * nx + i + 1, (j + 1) * nx + i + 1, (j + 1) * nx + i], axis=1)
+        corners = zip(np.repeat(self.element_crack[index], 4).tolist(), nodes.ravel().tolist())
+        return np.array([self.heaviside_row.get(corner, -1) for corner in corners], int).reshape(-1, 4)
+
     @functools.cached_property
     def tip_row(self) -> dict[int, tuple[int, int]]:
         """``node → (tip index, row of its first branch function)``."""

@@ -68,51 +68,87 @@ class Enrichment(eqx.Module):
         return (self.heaviside, self.tip)
 
 
-def _heaviside_keys(layout, elements: np.ndarray):
-    """``(keys, nodes (n, 4), rows (n, 4))`` of the Heaviside elements ``elements`` ``(n, 2)``
-    (j, i): what each one's stiffness and mass depend on (its place, its crack piece and which
-    corners are enriched: a cache key), its corner nodes and its enriched rows (-1 inactive)."""
+class ElementCache:
+    """Heaviside elements' stiffness and mass kept between builds (host, float64): by element
+    (j, i), the ends of its crack piece and which corners are enriched, so a rebuild of a layout
+    that changed little integrates only its new elements (:func:`build_enrichment`)."""
+
+    def __init__(self):
+        self._position: dict = {}
+        self._stiffness = np.zeros((0, 2 * (4 + HEAVISIDE_WIDTH), 2 * (4 + HEAVISIDE_WIDTH)))
+        self._mass = np.zeros((0, 2 * (4 + HEAVISIDE_WIDTH)))
+
+    def __len__(self) -> int:
+        return len(self._position)
+
+    def positions(self, keys: list) -> np.ndarray:
+        """``(len(keys),)`` int: where each key's element is held, -1 if it is not."""
+        return np.fromiter((self._position.get(key, -1) for key in keys), int, len(keys))
+
+    def add(self, key, stiffness: np.ndarray, mass: np.ndarray) -> None:
+        """Hold one element's ``stiffness`` (W, W) (N/m) and ``mass`` fractions (W,)."""
+        n = len(self._position)
+        if n == len(self._stiffness):  # grow by doubling: one copy per doubling, not per element
+            grow = max(64, n)
+            self._stiffness = np.concatenate([self._stiffness, np.zeros((grow,) + self._stiffness.shape[1:])])
+            self._mass = np.concatenate([self._mass, np.zeros((grow,) + self._mass.shape[1:])])
+        self._stiffness[n], self._mass[n] = stiffness, mass
+        self._position[key] = n
+
+    def take(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The stiffness ``(n, W, W)`` and mass fractions ``(n, W)`` held at ``positions``."""
+        return self._stiffness[positions], self._mass[positions]
+
+
+def _heaviside_keys(layout, index: np.ndarray):
+    """``(keys, nodes (n, 4), rows (n, 4))`` of the Heaviside elements ``layout.elements[index]``:
+    what each one's stiffness and mass depend on (its place, its crack piece's ends and which
+    corners are enriched: an :class:`ElementCache` key), its corner nodes and its enriched rows
+    (-1 inactive)."""
+    elements = layout.elements[index]
     nodes = element_nodes(layout, elements[:, 0], elements[:, 1]).T.reshape(-1, 4)
-    cracks = layout.element_crack[[layout.element_index[(j, i)] for j, i in elements.tolist()]]
-    row_of = layout.heaviside_row
-    corners = zip(np.repeat(cracks, 4).tolist(), nodes.ravel().tolist())
-    rows = np.array([row_of.get(corner, -1) for corner in corners], int).reshape(-1, 4)
-    ends = [(*layout.cracks[c].start, *layout.cracks[c].end) for c in cracks.tolist()]
-    keys = list(zip(elements[:, 0].tolist(), elements[:, 1].tolist(), ends, map(tuple, (rows >= 0).tolist())))
+    cracks = layout.element_crack[index]
+    rows = layout.heaviside_rows(index)
+    ends = np.array([(*segment.start, *segment.end) for segment in layout.cracks], float).reshape(-1, 4)
+    keys = list(zip(elements[:, 0].tolist(), elements[:, 1].tolist(), map(tuple, ends[cracks].tolist()),
+                    map(tuple, (rows >= 0).tolist())))
     return keys, nodes, rows
 
 
-def _block(layout, elements, width, capacity, rows_capacity, D, thickness, order, dtype, cache=None) -> EnrichedBlock:
+def _block(layout, index, width, capacity, rows_capacity, D, thickness, order, dtype, cache=None) -> EnrichedBlock:
+    """The block of the elements ``layout.elements[index]`` (the first ``capacity``), arrays in
+    ``dtype`` (host); with a ``cache``, only the elements it does not hold are integrated."""
     W = 2 * (4 + width)
+    index = np.asarray(index, int)[:capacity]
     nodes = np.full((capacity, 4), layout.lattice.n_nodes, np.int32)
-    rows = np.full((capacity, width), rows_capacity, np.int32)
-    stiffness = np.zeros((capacity, W, W))
-    mass = np.zeros((capacity, W))
-    area = layout.lattice.dx**2
-    known = _heaviside_keys(layout, elements[:capacity]) if cache is not None else None
+    stiffness = np.zeros((capacity, W, W), dtype)  # float64 values cast on assignment, as astype would
+    mass = np.zeros((capacity, W), dtype)
     element_rows = np.full((capacity, width), -1)
-    hits = []
-    for slot, (j, i) in enumerate(elements[:capacity].tolist()):
-        key = None if known is None else known[0][slot]
-        if key in (cache or {}):
-            hits.append(slot)
-        else:
-            points, weights = element_rule(layout, j, i, order)
-            basis = element_basis(layout, j, i, points)
-            B = strain_operator(basis.grads, xp=np)  # (q, 3, W)
-            stiffness[slot] = thickness * np.einsum("q,qki,kl,qlj->ij", weights, B, D, B)
-            frac = np.concatenate([np.ones(4), weights @ basis.psi**2 / area])
-            mass[slot] = np.repeat(frac, 2)
-            nodes[slot] = basis.nodes
-            element_rows[slot] = basis.rows
-            if cache is not None:  # copies: a view would keep this whole block's arrays alive
-                cache[key] = (stiffness[slot].copy(), mass[slot].copy())
-    if hits:  # the cached elements in one pass
-        stiffness[hits] = np.stack([cache[known[0][slot]][0] for slot in hits])
-        mass[hits] = np.stack([cache[known[0][slot]][1] for slot in hits])
-        element_rows[hits], nodes[hits] = known[2][hits], known[1][hits]
-    rows[:] = np.where((element_rows >= 0) & (element_rows < rows_capacity), element_rows, rows_capacity)
-    return EnrichedBlock(nodes, rows, stiffness.astype(dtype), mass.astype(dtype))  # host arrays
+    area = layout.lattice.dx**2
+    if cache is None:
+        new, keys = range(len(index)), None
+    else:
+        keys, known_nodes, known_rows = _heaviside_keys(layout, index)
+        held = cache.positions(keys)
+        hits = np.flatnonzero(held >= 0)
+        if len(hits):  # the cached elements in one pass
+            stiffness[hits], mass[hits] = cache.take(held[hits])
+            element_rows[hits], nodes[hits] = known_rows[hits], known_nodes[hits]
+        new = np.flatnonzero(held < 0).tolist()
+    for slot in new:
+        j, i = layout.elements[index[slot]].tolist()
+        points, weights = element_rule(layout, j, i, order)
+        basis = element_basis(layout, j, i, points)
+        B = strain_operator(basis.grads, xp=np)  # (q, 3, W)
+        k = thickness * np.einsum("q,qki,kl,qlj->ij", weights, B, D, B)
+        m = np.repeat(np.concatenate([np.ones(4), weights @ basis.psi**2 / area]), 2)
+        stiffness[slot], mass[slot] = k, m
+        nodes[slot] = basis.nodes
+        element_rows[slot] = basis.rows
+        if cache is not None:
+            cache.add(keys[slot], k, m)
+    rows = np.where((element_rows >= 0) & (element_rows < rows_capacity), element_rows, rows_capacity).astype(np.int32)
+    return EnrichedBlock(nodes, rows, stiffness, mass)  # host arrays
 
 
 def build_enrichment(
@@ -125,7 +161,7 @@ def build_enrichment(
     heaviside_order: int = 2,
     tip_order: int = 16,
     dtype=None,
-    element_cache: dict | None = None,
+    element_cache: ElementCache | None = None,
 ) -> Enrichment:
     """Element blocks and the enriched-dof table for ``layout`` (see :func:`jaxpd.xfem.cut.classify`).
 
@@ -138,29 +174,30 @@ def build_enrichment(
     - ``heaviside_order``, ``tip_order``: collapsed Gauss order per sub-triangle (2 is exact for a
       straight cut; tip blocks integrate the non-polynomial branch functions).
     - ``dtype``: float dtype of the arrays (default: jax's default float).
-    - ``element_cache``: a dict kept between calls (host): the Heaviside elements' stiffness and
-      mass by element, crack piece and enriched corners, so a rebuild integrates only new ones.
+    - ``element_cache``: an :class:`ElementCache` kept between calls (host), so a rebuild
+      integrates only the Heaviside elements it has not seen.
     """
     lat = layout.lattice
     D = np.asarray(constitutive_matrix(material.E, material.nu, plane_stress, xp=np))
     h = float(np.asarray(material.thickness))
-    heav = layout.elements[~layout.element_tip]
-    tips = layout.elements[layout.element_tip]
+    heav = np.flatnonzero(~layout.element_tip)  # indices into layout.elements
+    tips = np.flatnonzero(layout.element_tip)
     cap = layout.n_rows if capacity is None else int(capacity)
     cap_h = len(heav) if element_capacity is None else int(element_capacity)
     cap_t = len(tips) if tip_element_capacity is None else int(tip_element_capacity)
     overflow = layout.n_rows > cap or len(heav) > cap_h or len(tips) > cap_t
     dtype = jax.dtypes.canonicalize_dtype(float if dtype is None else dtype)  # jax's default float
     blocks = [
-        _block(layout, els, width, c, cap, D, h, order, dtype, cache)
-        for els, width, c, order, cache in (
+        _block(layout, index, width, c, cap, D, h, order, dtype, cache)
+        for index, width, c, order, cache in (
             (heav, HEAVISIDE_WIDTH, cap_h, heaviside_order, element_cache),
             (tips, TIP_WIDTH, cap_t, tip_order, None),
         )
     ]
     placed = np.zeros_like(layout.element_mask)
-    for els, c in ((heav, cap_h), (tips, cap_t)):
-        placed[els[:c, 0], els[:c, 1]] = True
+    for index, c in ((heav, cap_h), (tips, cap_t)):
+        j, i = layout.elements[index[:c]].T
+        placed[j, i] = True
     dof_node = np.full(cap, lat.n_nodes, np.int32)
     dof_kind = np.full(cap, -1, np.int32)
     n = min(cap, layout.n_rows)
