@@ -113,13 +113,16 @@ def lattice_stiffness(horizon: float, dx: float, partial_volume: str) -> float:
 
 @jax.jit
 def _bond_state(force: PDForce, history):
-    """Damage ``(ny, nx)`` and the intact bonds ``(n_off, ny+2P, nx+2P)`` bool (weight at least
-    1/2, family only) of the whole lattice: what the bond graph reads, a quarter of the weights'
-    bytes to move to the host."""
-    return force.damage(history), force.weights(history) >= 0.5
+    """``(lattice, damage, intact)`` of a bond ``history``, a :class:`SlotHistory` (merged) or a
+    whole lattice's: the lattice history ``(n_off, ny+2P, nx+2P)`` (it stays on the device, for
+    the slots of a move), the damage ``(ny, nx)`` and the intact bonds (weight at least 1/2, family
+    only), bool: what the bond graph reads, a quarter of the weights' bytes to move to the host.
+    One program, so a switch merges the slots once."""
+    lattice = history.merged() if isinstance(history, SlotHistory) else history
+    return lattice, force.damage(lattice), force.weights(lattice) >= 0.5
 
 
-_lattice_history = jax.jit(SlotHistory.merged)
+_slots_of = jax.jit(SlotHistory.of)
 _moved_history = jax.jit(SlotHistory.moved)
 
 
@@ -194,7 +197,7 @@ class AdaptiveDivision:
         whole = PDForce(bonds=family, s_c=self.s_c, horizon=jnp.asarray(self.horizon, self.dtype),
                         rows=jax.device_put(np.ones(lattice.shape, self.dtype)), rule=rule)
         lattice_history = rule.initial(alive, self.dtype)
-        self.pd, _, _ = self._divide(whole, lattice_history)
+        self.pd = self._divide(whole, lattice_history)[0]
         self.model, self.layout = self._assemble(self.pd, critical_dt=np.asarray(0.0))
         self.wake.renamed.clear()  # the first layout has every path under its final id
         self.history0 = self.model.slotted(lattice_history)
@@ -254,18 +257,20 @@ class AdaptiveDivision:
 
     # -- dividing -------------------------------------------------------------------------------
     def _bonds(self, force: PDForce, history):
-        """``(damage (ny, nx), sides)`` of the bond ``history``: the damage map and the
-        :class:`~jaxpd.adaptive.edges.BondGraph`, with the converted elements' edges as converted."""
-        damage, intact = (np.asarray(to_host(a)) for a in _bond_state(force, history))
+        """``(damage (ny, nx), sides, lattice)`` of the bond ``history`` (:func:`_bond_state`): the
+        damage map, the :class:`~jaxpd.adaptive.edges.BondGraph` with the converted elements'
+        edges as converted, and the lattice history (device)."""
+        lattice, damage, intact = _bond_state(force, history)
+        damage, intact = np.asarray(to_host(damage)), np.asarray(to_host(intact))
         sides = BondGraph(intact, self.family.offsets, self.family.halo, self.body)
         sides.fix(self.wake.cut)
-        return damage, sides
+        return damage, sides, lattice
 
     def _divide(self, force: PDForce, history):
-        """``(pd (ny, nx), converted, sides)`` from the bond ``history``: the tips followed, the
-        wake converted, the PD region; ``converted``: whether the wake grew; ``sides``: the
-        :class:`~jaxpd.adaptive.edges.BondGraph` of the bonds now."""
-        damage, sides = self._bonds(force, history)
+        """``(pd (ny, nx), converted, sides, lattice)`` from the bond ``history``: the tips
+        followed, the wake converted, the PD region; ``converted``: whether the wake grew;
+        ``sides``, ``lattice``: :meth:`_bonds`' of the bonds now."""
+        damage, sides, lattice = self._bonds(force, history)
         self.tracks.update(damage)
         near = np.zeros(self.lattice.shape, bool)  # no conversion near a tip or a branch point
         for point in self.tracks.tips:
@@ -282,7 +287,7 @@ class AdaptiveDivision:
                 hold[j:j + 2, i:i + 2] = True
         pd = pd_region(self.lattice, self.body, self.tracks, damage, self.wake.nodes(), hold, margin=self.margin,
                        tube=self.tube, junction_radius=self.junction_radius)
-        return pd, converted, sides
+        return pd, converted, sides, lattice
 
     def _assemble(self, pd: np.ndarray, critical_dt):
         """``(model, layout)`` for the PD nodes ``pd`` ``(ny, nx)`` and the converted wake."""
@@ -333,10 +338,10 @@ class AdaptiveDivision:
         region stays, else the rebuilt model and the carried-over state (module docstring)."""
         old = self.pd
         self._last_step = int(state.step)
-        pd, converted, sides = self._divide(model.pd_window()[0], _lattice_history(state.bonds))
+        pd, converted, sides, lattice = self._divide(model.pd_window()[0], state.bonds)
         if not converted and np.array_equal(pd, old):
             return model, state
-        return self.move(model, state, pd, sides, tip_clearance_m=self._clearance(old))
+        return self._move(model, state, pd, sides, lattice, dict(tip_clearance_m=self._clearance(old)))
 
     def move(self, model: AdaptiveModel, state, pd: np.ndarray, sides=None, **facts):
         """``(model, state)`` with the PD nodes ``pd`` ``(ny, nx)`` bool and the wake as it is: the
@@ -344,12 +349,17 @@ class AdaptiveDivision:
         ``facts``. ``sides``: the :class:`~jaxpd.adaptive.edges.BondGraph` of ``state`` (built
         when new Heaviside rows need it). The state's acceleration is still the old model's: step
         it with ``simulate(..., restart=True)``, whose first, zero-size step recomputes it."""
+        return self._move(model, state, pd, sides, None, facts)
+
+    def _move(self, model: AdaptiveModel, state, pd: np.ndarray, sides, lattice, facts: dict):
+        """:meth:`move`, with ``lattice`` the state's lattice history when :meth:`_bonds` made it
+        (None: merged again)."""
         old = self.pd
         new, layout = self._assemble(pd, model.critical_dt)
         if sides is None:
-            sides = self._bonds(model.pd_window()[0], _lattice_history(state.bonds))[1]
+            _, sides, lattice = self._bonds(model.pd_window()[0], state.bonds)
         before = to_host(state.u[0])
-        state, fresh = self._carry(layout, state, sides, model, new)
+        state, fresh = self._carry(layout, state, sides, model, new, lattice)
         if fresh:
             facts["opening_gap"] = self._opening_gap(layout, before, to_host(state.u[1]), sides, fresh)
         self.events.append(dict(step=int(state.step), time_s=float(state.t), to_pd=int((pd & ~old).sum()),
@@ -437,7 +447,7 @@ class AdaptiveDivision:
         source = order[first[at[found]]]
         return np.flatnonzero(found), source, sign[source]
 
-    def _carry(self, layout, state, sides, old: AdaptiveModel, new: AdaptiveModel):
+    def _carry(self, layout, state, sides, old: AdaptiveModel, new: AdaptiveModel, lattice=None):
         """``(state, fresh)``: ``state`` on the new ``layout``, grid dofs as they are, enriched rows by
         (path, node) (those of a path that joined another under its new id, negated if it turned
         round; the surviving path's own row first), the jump of the field across the crack
@@ -447,7 +457,7 @@ class AdaptiveDivision:
         :attr:`transfer_rows` ``(grid (2, ny, nx), table (capacity, 2)) -> table`` and
         :attr:`transfer_bonds` ``(history tangent) -> history tangent`` (a
         :class:`~jaxpd.adaptive.slots.SlotHistory` of tangents, None leaves for zeros) until the
-        next switch."""
+        next switch. ``lattice``: the state's lattice history if at hand (:meth:`_bonds`)."""
         to_row, from_row, signs = self._carried_rows(layout)
         fresh = np.setdiff1d(np.arange(layout.n_rows), to_row).tolist()
 
@@ -474,5 +484,7 @@ class AdaptiveDivision:
         self.transfer_bonds = bonds  # linear too
         u = (state.u[0], enriched(state.u[0], state.u[1]))
         v = (state.v[0], enriched(state.v[0], state.v[1]))
-        bonds = _moved_history(state.bonds, new.slot_stores, self.rule.broken(self.dtype))
+        broken = self.rule.broken(self.dtype)
+        bonds = (_moved_history(state.bonds, new.slot_stores, broken) if lattice is None
+                 else _slots_of(lattice, new.slot_stores, broken))
         return dataclasses.replace(state, u=u, v=v, bonds=bonds), fresh
