@@ -18,7 +18,6 @@ from jaxpd.adaptive.tracks import _centred
 from jaxpd.adaptive.verify import switch_consistency
 from jaxpd.adaptive.wake import Wake
 from jaxpd.geometry import Lattice, Segment
-from jaxpd.xfem.cut import EnrichmentLayout
 from jaxpd.grad import tip_observable
 from jaxpd.grad.calibration import calibrate, synthetic_target, tip_history
 from jaxpd.materials import duran50, micromodulus
@@ -26,6 +25,7 @@ from jaxpd.pd.bonds import build_family
 from jaxpd.pd.breaking import SigmoidBreaking, StraightThroughBreaking
 from jaxpd.pd.force import PDForce
 from jaxpd.solve import simulate
+from jaxpd.xfem.cut import EnrichmentLayout, classify
 
 
 def _problem(dtype="float32", **adaptive):
@@ -177,10 +177,11 @@ def test_jump_dofs_keep_a_linear_field_with_a_jump():
     np.testing.assert_allclose(dofs, np.broadcast_to(jump / 2, dofs.shape), rtol=1e-9)
 
 
-def test_a_rebuild_from_the_element_cache_integrates_nothing_and_gives_the_same_blocks():
-    """The Heaviside elements cached between rebuilds: the first build holds every element once,
-    a second build of the same layout integrates none (no quadrature rule is asked for) and its
-    blocks equal those built without a cache, in float32 and in float64 arithmetic on the host."""
+def test_a_rebuild_from_the_element_cache_integrates_only_its_new_elements(monkeypatch):
+    """The Heaviside elements cached between rebuilds (float32 blocks): a build of part of the
+    cut elements fills the cache; a rebuild of all of them integrates only the others (one
+    quadrature rule each), a second rebuild none, and both give the blocks of a build without a
+    cache."""
     from jaxpd.xfem import enrichment
     from jaxpd.xfem.enrichment import ElementCache, build_enrichment
 
@@ -188,24 +189,43 @@ def test_a_rebuild_from_the_element_cache_integrates_nothing_and_gives_the_same_
     lattice, _ = _cracked(crack)
     wake = Wake(lattice)
     wake.add_exact([crack.start, crack.end])
-    layout = path_layout(lattice, np.ones((11, 19), bool), wake.pieces())
+    part = np.ones((11, 19), bool)
+    part[:, 12:] = False
+    layouts = [path_layout(lattice, mask, wake.pieces()) for mask in (part, np.ones((11, 19), bool))]
     options = dict(capacity=80, element_capacity=40, tip_element_capacity=0, dtype=np.float32)
-    plain = build_enrichment(layout, duran50(), **options)
+    plain = build_enrichment(layouts[1], duran50(), **options)
     cache = ElementCache()
-    first = build_enrichment(layout, duran50(), element_cache=cache, **options)
-    assert len(cache) == len(layout.elements) > 0
+    build_enrichment(layouts[0], duran50(), element_cache=cache, **options)
+    assert len(cache) == len(layouts[0].elements) > 0
     rules = []
     original = enrichment.element_rule
-    enrichment.element_rule = lambda *args: rules.append(args) or original(*args)
-    try:
-        again = build_enrichment(layout, duran50(), element_cache=cache, **options)
-    finally:
-        enrichment.element_rule = original
-    assert not rules and len(cache) == len(layout.elements)
-    for built in (first, again):
+    monkeypatch.setattr(enrichment, "element_rule", lambda *args: rules.append(args[1:3]) or original(*args))
+    rebuilt = build_enrichment(layouts[1], duran50(), element_cache=cache, **options)
+    new = {tuple(e) for e in layouts[1].elements.tolist()} - {tuple(e) for e in layouts[0].elements.tolist()}
+    assert new and sorted(rules) == sorted(new) and len(cache) == len(layouts[1].elements)
+    again = build_enrichment(layouts[1], duran50(), element_cache=cache, **options)
+    assert len(rules) == len(new)
+    for built in (rebuilt, again):
         for a, b in zip(jax.tree.leaves(plain), jax.tree.leaves(built)):
             assert a.dtype == b.dtype
             np.testing.assert_array_equal(a, b)
+
+
+def test_heaviside_rows_of_a_tip_layout_match_the_row_table():
+    """The Heaviside row of each enriched element's corner in a layout with a tip (some corners
+    tip-enriched, without a Heaviside row): the row whose kind, crack and node match, -1 where
+    there is none."""
+    lattice = Lattice(nx=12, ny=8, dx=1.0, thickness=1.0)
+    layout = classify(lattice, np.ones((7, 11), bool), [Segment((0.0, 3.9), (6.3, 3.9))], tip_enrichment=True)
+    index = np.arange(len(layout.elements))
+    rows = layout.heaviside_rows(index)
+    expected = -np.ones_like(rows)
+    for e, ((j, i), crack) in enumerate(zip(layout.elements.tolist(), layout.element_crack.tolist())):
+        for k, n in enumerate((j * 12 + i, j * 12 + i + 1, (j + 1) * 12 + i + 1, (j + 1) * 12 + i)):
+            hit = np.flatnonzero((layout.dof_kind == 0) & (layout.dof_crack == crack) & (layout.dof_node == n))
+            expected[e, k] = hit[0] if len(hit) else -1
+    assert np.array_equal(rows, expected)
+    assert (rows >= 0).any() and (rows < 0).any()
 
 
 def test_path_layout_rows_match_their_plain_definitions():

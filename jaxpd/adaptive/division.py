@@ -122,7 +122,6 @@ def _bond_state(force: PDForce, history):
     return lattice, force.damage(lattice), force.weights(lattice) >= 0.5
 
 
-_slots_of = jax.jit(SlotHistory.of)
 _moved_history = jax.jit(SlotHistory.moved)
 
 
@@ -447,7 +446,7 @@ class AdaptiveDivision:
         source = order[first[at[found]]]
         return np.flatnonzero(found), source, sign[source]
 
-    def _carry(self, layout, state, sides, old: AdaptiveModel, new: AdaptiveModel, lattice=None):
+    def _carry(self, layout, state, sides, old: AdaptiveModel, new: AdaptiveModel, lattice):
         """``(state, fresh)``: ``state`` on the new ``layout``, grid dofs as they are, enriched rows by
         (path, node) (those of a path that joined another under its new id, negated if it turned
         round; the surviving path's own row first), the jump of the field across the crack
@@ -457,7 +456,7 @@ class AdaptiveDivision:
         :attr:`transfer_rows` ``(grid (2, ny, nx), table (capacity, 2)) -> table`` and
         :attr:`transfer_bonds` ``(history tangent) -> history tangent`` (a
         :class:`~jaxpd.adaptive.slots.SlotHistory` of tangents, None leaves for zeros) until the
-        next switch. ``lattice``: the state's lattice history if at hand (:meth:`_bonds`)."""
+        next switch. ``lattice``: the state's lattice history if at hand (:meth:`_bonds`), else None."""
         to_row, from_row, signs = self._carried_rows(layout)
         fresh = np.setdiff1d(np.arange(layout.n_rows), to_row).tolist()
 
@@ -476,15 +475,14 @@ class AdaptiveDivision:
             if all(part is None for part in parts):
                 return tangent
             dtype = next(part.dtype for part in parts if part is not None)
-            lattice, slots = (jnp.zeros(shape, dtype) if part is None else part
-                              for part, shape in zip(parts, (self._family.shape, old.slot_stores.shape)))
-            moved = _moved_history(SlotHistory(lattice, slots, old.slot_stores), new.slot_stores, 0.0)
+            whole, slots = (jnp.zeros(shape, dtype) if part is None else part
+                            for part, shape in zip(parts, (self._family.shape, old.slot_stores.shape)))
+            moved = _moved_history(SlotHistory(whole, slots, old.slot_stores), new.slot_stores, 0.0)
             return dataclasses.replace(moved, stores=None)  # an int leaf has no tangent
 
         self.transfer_bonds = bonds  # linear too
         u = (state.u[0], enriched(state.u[0], state.u[1]))
         v = (state.v[0], enriched(state.v[0], state.v[1]))
-        broken = self.rule.broken(self.dtype)
-        bonds = (_moved_history(state.bonds, new.slot_stores, broken) if lattice is None
-                 else _slots_of(lattice, new.slot_stores, broken))
+        bonds = (_moved_history(state.bonds, new.slot_stores, self.rule.broken(self.dtype)) if lattice is None
+                 else new.slotted(lattice))
         return dataclasses.replace(state, u=u, v=v, bonds=bonds), fresh

@@ -78,8 +78,7 @@ class EnrichmentLayout:
         """``(len(index), 4)`` int: the Heaviside row of each corner of the elements
         ``elements[index]`` (corners as :func:`~jaxpd.xfem.basis.element_nodes`), -1 where none."""
         j, i = self.elements[index].T
-        nx = self.lattice.nx
-        nodes = np.stack([j * nx + i, j * nx + i + 1, (j + 1) * nx + i + 1, (j + 1) * nx + i], axis=1)
+        nodes = _corner_nodes(j, i, self.lattice.nx)
         corners = zip(np.repeat(self.element_crack[index], 4).tolist(), nodes.ravel().tolist())
         return np.array([self.heaviside_row.get(corner, -1) for corner in corners], int).reshape(-1, 4)
 
