@@ -340,19 +340,16 @@ class AdaptiveDivision:
         pd, converted, sides, lattice = self._divide(model.pd_window()[0], state.bonds)
         if not converted and np.array_equal(pd, old):
             return model, state
-        return self._move(model, state, pd, sides, lattice, dict(tip_clearance_m=self._clearance(old)))
+        return self.move(model, state, pd, sides, lattice=lattice, tip_clearance_m=self._clearance(old))
 
-    def move(self, model: AdaptiveModel, state, pd: np.ndarray, sides=None, **facts):
+    def move(self, model: AdaptiveModel, state, pd: np.ndarray, sides=None, *, lattice=None, **facts):
         """``(model, state)`` with the PD nodes ``pd`` ``(ny, nx)`` bool and the wake as it is: the
         model rebuilt and the state carried over (module docstring), the switch logged with
         ``facts``. ``sides``: the :class:`~jaxpd.adaptive.edges.BondGraph` of ``state`` (built
-        when new Heaviside rows need it). The state's acceleration is still the old model's: step
-        it with ``simulate(..., restart=True)``, whose first, zero-size step recomputes it."""
-        return self._move(model, state, pd, sides, None, facts)
-
-    def _move(self, model: AdaptiveModel, state, pd: np.ndarray, sides, lattice, facts: dict):
-        """:meth:`move`, with ``lattice`` the state's lattice history when :meth:`_bonds` made it
-        (None: merged again)."""
+        when new Heaviside rows need it); ``lattice``: the state's lattice history, if the caller
+        has it (:meth:`_bonds`; else merged again). The state's acceleration is still the old
+        model's: step it with ``simulate(..., restart=True)``, whose first, zero-size step
+        recomputes it."""
         old = self.pd
         new, layout = self._assemble(pd, model.critical_dt)
         if sides is None:
