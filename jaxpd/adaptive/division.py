@@ -34,7 +34,7 @@ import numpy as np
 from jaxpd.adaptive.cuts import fit_plane, jump_dofs, key_positions, path_layout
 from jaxpd.adaptive.model import AdaptiveModel
 from jaxpd.adaptive.region import mark_disc, pd_region
-from jaxpd.adaptive.slots import SlotHistory, build_slots
+from jaxpd.adaptive.slots import SlotHistory, build_slots, directions
 from jaxpd.adaptive.tracks import CrackTracks
 from jaxpd.adaptive.edges import BondGraph
 from jaxpd.adaptive.wake import Wake
@@ -196,7 +196,10 @@ class AdaptiveDivision:
         whole = PDForce(bonds=family, s_c=self.s_c, horizon=jnp.asarray(self.horizon, self.dtype),
                         rows=jax.device_put(np.ones(lattice.shape, self.dtype)), rule=rule)
         lattice_history = rule.initial(alive, self.dtype)
-        self.pd = self._divide(whole, lattice_history)[0]
+        shape = (self.pd_capacity, len(directions(family.offsets)[0]))  # the slots of a model's history
+        no_slots = SlotHistory(lattice_history, np.full(shape, np.asarray(rule.broken(self.dtype))),
+                               np.full(shape, lattice_history.size, np.int32))  # all padded: merged, the lattice's
+        self.pd = self._divide(whole, no_slots)[0]  # the bond state's program then serves every switch
         self.model, self.layout = self._assemble(self.pd, critical_dt=np.asarray(0.0))
         self.wake.renamed.clear()  # the first layout has every path under its final id
         self.history0 = self.model.slotted(lattice_history)
