@@ -68,12 +68,19 @@ def step_outcome(model: AbstractModel, u, v) -> RESULTS:
 
     A particle speed v means a strain of about v/c: a stable small-strain run stays far below
     it, while an unstable one passes it within a few steps, long before its numbers overflow.
+
+    A healthy step is told by one fused test, |v| < c and |u| < ∞ everywhere (both false for
+    NaN), and only a failed one is told apart (a ``lax.cond``): 6–14 % off a step of the coupled
+    and adaptive models on the CPU against ``isfinite`` and a max per leaf (docs/performance.md).
     """
     limit = jnp.sqrt(model.material.E / model.material.rho)
-    peak = jnp.max(jnp.stack([jnp.max(jnp.abs(leaf), initial=0.0) for leaf in jax.tree.leaves(v)]))
-    finite = all_finite((u, v))
-    return RESULTS.where(finite, RESULTS.where(peak < limit, RESULTS.successful, RESULTS.unstable),
-                         RESULTS.non_finite)
+    healthy = jnp.all(jnp.stack([jnp.all(jnp.abs(leaf) < limit) for leaf in jax.tree.leaves(v)]
+                                + [jnp.all(jnp.abs(leaf) < jnp.inf) for leaf in jax.tree.leaves(u)]))
+
+    def failure():
+        return RESULTS.where(all_finite((u, v)), RESULTS.unstable, RESULTS.non_finite)
+
+    return jax.lax.cond(healthy, lambda: RESULTS.successful, failure)
 
 
 @eqx.filter_jit
