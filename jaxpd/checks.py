@@ -72,6 +72,11 @@ def require_range(name: str, value, low: float, high: float) -> None:
     )
 
 
+def require_flag(name: str, value) -> None:
+    """``value`` is True or False (a bool, not a truthy string or number)."""
+    require(isinstance(value, (bool, np.bool_)), f"{name} must be True or False, got {value!r} ({type(value).__name__})")
+
+
 def require_choice(name: str, value, choices) -> None:
     """``value`` is one of ``choices``."""
     require(value in choices, f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")

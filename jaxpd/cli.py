@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import inspect
 import json
+import math
 import os
 import re
 import sys
@@ -163,7 +164,7 @@ def _parser() -> argparse.ArgumentParser:
     f = sub.add_parser("plot", help="draw damage map, crack path and crack speed of a jaxpd HDF5 file")
     f.add_argument("file", metavar="FILE.h5")
     f.add_argument("--kind", choices=["summary", "damage", "path", "speed"], default="summary")
-    f.add_argument("--dump", type=int, default=-1, help="dump index for --kind damage (default last)")
+    f.add_argument("--dump", type=int, default=None, help="dump index for --kind damage (default last)")
     f.add_argument("--out", default=None, help="image file (default FILE.png)")
     _overwrite(f)
     w = sub.add_parser("sweep", help="run a study (many runs as one vmapped program) into one HDF5 file")
@@ -174,13 +175,14 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--values", default=None,
                    help="comma-separated values: paper cases (delta, default 1,2,3), m (default 2,3,4,5), "
                         "or values of the varied option (required)")
-    w.add_argument("--dx", type=_number("--dx"), default=0.5e-3, help="lattice spacing of the m study (m)")
+    w.add_argument("--dx", type=_number("--dx"), default=None, help="lattice spacing of the m study (m, default 0.5e-3)")
     w.add_argument("--model", default=None, choices=["pd", "coupled", "adaptive"],
                    help="the members' model (default the case's own); adaptive members run one at a time")
     w.add_argument("--dtype", choices=["float32", "float64"], default="float32")
     w.add_argument("--load", type=_number("--load"), help="fixed edge traction (Pa) or impact velocity (m/s)")
     w.add_argument("--t-end", type=_number("--t-end"), help="simulated time (s)")
     w.add_argument("--dt", type=_number("--dt"), help="time step (s)")
+    w.add_argument("--allow-unstable", action="store_true", help="accept dt above the members' stable steps")
     w.add_argument("--batch-size", type=_positive_int("--batch-size"), default=None,
                    help="members vmapped together (bounds memory; default: a whole bucket)")
     w.add_argument("--max-waste", type=_number("--max-waste"), default=0.25,
@@ -216,11 +218,13 @@ def _process_options(parser, extra: str = "") -> None:
 
 def _several_processes(args) -> tuple[bool, int]:
     """``(several, count)``: whether the command runs as cooperating processes, and how many."""
-    from jaxpd.run.devices import PROCESS_ENV
+    from jaxpd.run.devices import PROCESS_ENV, process_options
 
     given = [getattr(args, key) for key in PROCESS_ENV]
     several = any(v is not None for v in given) or any(os.environ.get(v) for v in PROCESS_ENV.values())
-    return several, args.num_processes or int(os.environ.get(PROCESS_ENV["num_processes"]) or 1)
+    if not several:
+        return False, 1
+    return True, process_options(**{key: getattr(args, key) for key in PROCESS_ENV})["num_processes"] or 1
 
 
 def _start_devices(args, devices_per_process: int | None = None) -> int:
@@ -240,11 +244,27 @@ def _start_devices(args, devices_per_process: int | None = None) -> int:
     return devices_per_process * n_processes
 
 
+def _finite_or_null(value):
+    """``value`` with every NaN or infinite float inside it replaced by None (JSON null)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_null(v) for v in value]
+    return value
+
+
+def _json(value) -> str:
+    """``value`` as strict JSON: a number that is not finite is written null."""
+    return json.dumps(_finite_or_null(value), allow_nan=False)
+
+
 def _print_summary(summary: dict, as_json: bool) -> None:
     """The summary as JSON, or as aligned rows (its crack details, warnings and an adaptive run's
     switch log left out: the log is in the file and in the JSON)."""
     if as_json:
-        print(json.dumps({k: v for k, v in summary.items() if k != "cracks"} | {"cracks": summary.get("cracks", [])}))
+        print(_json({k: v for k, v in summary.items() if k != "cracks"} | {"cracks": summary.get("cracks", [])}))
         return
     rows = {key: value for key, value in summary.items() if key not in ("cracks", "warnings")}
     if "adaptive" in rows:
@@ -335,13 +355,16 @@ def _run(args) -> int:
     first = jax.process_index() == 0
 
     if args.resume is not None:
-        from jaxpd.io.hdf5 import read_config, require_idle
+        from jaxpd.io.hdf5 import ended_status, read_config, require_idle
 
         conflicts = _resume_conflicts(args)
         if conflicts:
             raise ValueError(f"--resume takes the case from the file: drop {', '.join(conflicts)}")
         out = args.resume
         require_idle(out)
+        finished = ended_status(out)
+        require(finished is None, f"{out} holds a finished run (status {finished}): there is nothing to resume "
+                "(jaxpd info shows its summary)")
         if read_config(out)[1].get("dtype") == "float64":
             jax.config.update("jax_enable_x64", True)
         return _finish(lambda: resume(out, shard(simulation_of(out), devices),
@@ -360,12 +383,14 @@ def _run(args) -> int:
         from jaxpd.problem import Problem, write_problem
 
         require(not problem_file, "--write-problem writes a built-in case; a problem file is one already")
+        unused = [_flag(k) for k in _given(args, args.name) if k not in CASE_OPTIONS + ("write_problem", "overwrite", "quiet")]
+        require(not unused, f"--write-problem writes the case and stops: drop {', '.join(unused)}")
         sim = _case_simulation(args)
         print(write_problem(Problem.from_dict(sim.config["problem"]), args.write_problem, overwrite=args.overwrite))
         return 0
     out = args.out or f"jaxpd_{stem}.h5"
     if first:  # the file is process 0's
-        out = check_output(out, overwrite=args.overwrite)
+        out = check_output(out, overwrite=args.overwrite, inputs=[args.name] if problem_file else [])
     sim = _problem_simulation(args, args.name) if problem_file else _case_simulation(args)
     sim = shard(sim, devices)
     # the command prints the summary only: no fields kept in memory (a BondTable alone is ~50 bytes per bond)
@@ -426,7 +451,7 @@ def _sweep_info(path: str, as_json: bool) -> int:
     members = [dict(label=label, status=status, n_dumps=len(run.times))
                for label, status, run in zip(data.labels, data.status, data.runs)]
     if as_json:
-        print(json.dumps(dict(file=path, version=data.version, study=data.study, members=members, table=data.table)))
+        print(_json(dict(file=path, version=data.version, study=data.study, members=members, table=data.table)))
     elif data.table:
         print(format_table(data.table))
     else:
@@ -513,17 +538,18 @@ def _plot(args) -> int:
     from jaxpd.io.hdf5 import read
     from jaxpd.io.output import check_output
 
+    require(args.dump is None or args.kind == "damage", f"--dump is for --kind damage, not --kind {args.kind}")
     out = str(check_output(args.out or Path(args.file).with_suffix(".png"), overwrite=args.overwrite,
                            inputs=[args.file], what="image file"))
     data = read(args.file)
     if args.kind == "summary":
-        plot.summary_figure(data, out=out)
+        plot.summary_figure(data, out=out, overwrite=args.overwrite)
     elif args.kind == "damage":
-        plot.damage_map(data, dump=args.dump, out=out)
+        plot.damage_map(data, dump=-1 if args.dump is None else args.dump, out=out, overwrite=args.overwrite)
     elif args.kind == "path":
-        plot.crack_path(data, out=out)
+        plot.crack_path(data, out=out, overwrite=args.overwrite)
     else:
-        plot.crack_speed(data, out=out)
+        plot.crack_speed(data, out=out, overwrite=args.overwrite)
     print(out)
     return 0
 
@@ -570,24 +596,30 @@ def _sweep(args) -> int:
     if jax.process_index() == 0:  # the file is process 0's
         out = check_output(out, overwrite=args.overwrite)
     values = _sweep_values(args.values, args.study)
-    options = dict(dtype=args.dtype)
+    require(args.dx is None or args.study == "m", f"--dx sets the lattice of the m study, not of a {args.study} sweep")
+    options = dict(dtype=args.dtype) | ({"allow_unstable": True} if args.allow_unstable else {})
     for key in ("model", "load", "t_end", "dt"):
         if getattr(args, key) is not None:
             options[key] = getattr(args, key)
     if args.study == "delta":
         study = delta_study(args.name, cases=values, **options)
     elif args.study == "m":
-        study = m_study(args.name, ms=values, dx=args.dx, **options)
+        study = m_study(args.name, ms=values, dx=0.5e-3 if args.dx is None else args.dx, **options)
     else:
         study = parameter_study(args.name, args.study, values, **options)
-    result = study.run(out, max_waste=args.max_waste, batch_size=args.batch_size,
-                       progress=None if not args.quiet else False, overwrite=args.overwrite)
+    try:
+        result = study.run(out, max_waste=args.max_waste, batch_size=args.batch_size,
+                           progress=None if not args.quiet else False, overwrite=args.overwrite)
+    except KeyboardInterrupt:
+        print(f"jaxpd: interrupted; the members' dumps so far are in {out} (those not finished are marked "
+              "interrupted)", file=sys.stderr)
+        return EXIT_INTERRUPTED
     failed = [m for m in result.members if m.status != "ok"]
     if jax.process_index() != 0:  # one table, from process 0
         return EXIT_UNSTABLE if failed else 0
     table = result.table()
     if args.json:
-        print(json.dumps(dict(out=str(out), wall_s=result.wall_s, members=table)))
+        print(_json(dict(out=str(out), wall_s=result.wall_s, members=table)))
     else:
         print(format_table(table))
         print(f"wrote {out} ({len(table)} members, {len(result.buckets)} buckets, {len(jax.devices())} devices, "
@@ -637,6 +669,7 @@ def main(argv=None) -> int:
                 except OSError as err:  # an unwritable cache directory must not stop a run
                     warnings.warn(f"no compilation cache ({err}); set JAXPD_COMPILE_CACHE to a writable directory",
                                   JaxpdWarning)
+            require(getattr(args, "out", None) != "", "--out must be a file name, got ''")
             return COMMANDS[args.command](args)
         except (ValueError, OSError) as err:
             print(f"jaxpd: error: {err}", file=sys.stderr)

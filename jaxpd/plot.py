@@ -2,7 +2,7 @@
 
 Each function takes a :class:`~jaxpd.io.RunData` or the path of a jaxpd HDF5 file, draws into
 ``ax`` (or a new figure), saves the figure to ``out`` if given (format from the suffix, PNG by
-default; an existing image is replaced, the run's own file never: ValueError) and returns the
+default; an existing image only with ``overwrite=True``, the run's own file never: ValueError) and returns the
 :class:`matplotlib.figure.Figure`. Lengths are drawn in mm, times in µs.
 
 - **Layout**: a new figure is sized for the plate's aspect ratio (length × height), so a tall
@@ -171,11 +171,12 @@ def _plate_axes(data: RunData, ax: Axes | None) -> tuple[Figure, Axes, bool]:
     return fig, fig.add_subplot(), True
 
 
-def _save(fig: Figure, out, *datas: RunData) -> Figure:
-    """Save ``fig`` to ``out`` (if given), which must not be the file of any of ``datas``."""
+def _save(fig: Figure, out, overwrite: bool, *datas: RunData) -> Figure:
+    """Save ``fig`` to ``out`` (if given), which must not be the file of any of ``datas``, nor an
+    existing file unless ``overwrite``."""
     if out is None:
         return fig
-    check_output(out, overwrite=True, inputs=[d.path for d in datas], what="image file")
+    check_output(out, overwrite=overwrite, inputs=[d.path for d in datas], what="image file")
     try:
         fig.savefig(out, dpi=150)
     except OSError as err:
@@ -287,7 +288,7 @@ def _draw_damage(ax: Axes, data: RunData, dump: int) -> None:
     ax.set_title(f"damage, t = {data.times[dump] * _US:.1f} µs")
 
 
-def damage_map(data, dump: int = -1, ax: Axes | None = None, out=None) -> Figure:
+def damage_map(data, dump: int = -1, ax: Axes | None = None, out=None, *, overwrite: bool = False) -> Figure:
     """Damage φ (0..1) of dump ``dump`` on the plate (mm), pre-cracks and zone outlines.
 
     The field is a pcolormesh with one cell per node, ``(ny, nx)``, blank outside the body (a
@@ -300,7 +301,7 @@ def damage_map(data, dump: int = -1, ax: Axes | None = None, out=None) -> Figure
     fig, ax, created = _plate_axes(data, ax)
     _draw_damage(ax, data, dump)
     _captioned(fig, ax, created, [data])
-    return _save(fig, out, data)
+    return _save(fig, out, overwrite, data)
 
 
 def _away_sign(data: RunData, k: int) -> float:
@@ -353,7 +354,7 @@ def _draw_path(ax: Axes, data: RunData, histories: list[CrackHistory], title: st
            ylim=(la.origin[1] * _MM - pad, (la.origin[1] + la.height) * _MM + pad), title=title)
 
 
-def crack_path(data, ax: Axes | None = None, out=None) -> Figure:
+def crack_path(data, ax: Axes | None = None, out=None, *, overwrite: bool = False) -> Figure:
     """Crack tip positions (mm) of every dump, coloured by time (µs), over the plate outline.
 
     Tips from :func:`jaxpd.observe.crack_history`, one marker shape per pre-crack.
@@ -365,7 +366,7 @@ def crack_path(data, ax: Axes | None = None, out=None) -> Figure:
     if histories:
         ax.legend(fontsize=7, loc="best")
     _captioned(fig, ax, created, [data])
-    return _save(fig, out, data)
+    return _save(fig, out, overwrite, data)
 
 
 def _draw_speed(ax: Axes, histories: list[CrackHistory], refs: dict, rayleigh: float | None) -> None:
@@ -387,7 +388,7 @@ def _draw_speed(ax: Axes, histories: list[CrackHistory], refs: dict, rayleigh: f
 
 
 def crack_speed(data, ax: Axes | None = None, rayleigh: float | None = None, references: bool = True,
-                out=None) -> Figure:
+                out=None, *, overwrite: bool = False) -> Figure:
     """Crack speed (m/s, paper Eq. 40, the fastest branch) against time (µs).
 
     ``references``: draw the run's own references (dashed: its published ``crack_speed_m_s``;
@@ -401,10 +402,11 @@ def crack_speed(data, ax: Axes | None = None, rayleigh: float | None = None, ref
     fig = ax.figure
     _draw_speed(ax, _histories(data), _references(data) if references else {}, rayleigh)
     _captioned(fig, ax, created, [data])
-    return _save(fig, out, data)
+    return _save(fig, out, overwrite, data)
 
 
-def summary_figure(data, out=None, rayleigh: float | None = None, references: bool = True) -> Figure:
+def summary_figure(data, out=None, rayleigh: float | None = None, references: bool = True, *,
+                   overwrite: bool = False) -> Figure:
     """Damage map of the last dump, crack path and crack speed side by side (1 × 3 panels).
 
     The plate panels are as wide as the plate's aspect ratio makes them at the figure's height;
@@ -428,7 +430,7 @@ def summary_figure(data, out=None, rayleigh: float | None = None, references: bo
         ax_path.legend(fontsize=7, loc="best")
     _draw_speed(ax_speed, histories, refs, rayleigh)
     _captioned(fig, ax_damage, True, [data])
-    return _save(fig, out, data)
+    return _save(fig, out, overwrite, data)
 
 
 # --- Kalthoff–Winkler and convergence -----------------------------------------------------
@@ -445,7 +447,8 @@ def _crack_angles(data: RunData, histories: list[CrackHistory], angle_length: fl
     return [h.angle_deg(angle_length) for h in histories]
 
 
-def kalthoff_winkler_paths(data, ax: Axes | None = None, out=None, angle_length: float = 20e-3) -> Figure:
+def kalthoff_winkler_paths(data, ax: Axes | None = None, out=None, angle_length: float = 20e-3, *,
+                           overwrite: bool = False) -> Figure:
     """Both crack paths of a Kalthoff–Winkler run over the specimen with its notches (mm).
 
     Tips of every dump (:func:`jaxpd.observe.crack_history`, coloured by time); from each notch tip
@@ -476,7 +479,7 @@ def kalthoff_winkler_paths(data, ax: Axes | None = None, out=None, angle_length:
                     fontsize=8, color="tab:red", va="center", bbox=dict(facecolor="w", alpha=0.7, lw=0))
     ax.legend(fontsize=7, loc="best")
     _captioned(fig, ax, created, [data])
-    return _save(fig, out, data)
+    return _save(fig, out, overwrite, data)
 
 
 def _published(datas: list[RunData], quantity: str) -> list[tuple[str, float]]:
@@ -485,7 +488,7 @@ def _published(datas: list[RunData], quantity: str) -> list[tuple[str, float]]:
                               for e in _references(d).get(quantity, [])))
 
 
-def convergence(datas, labels=None, ax=None, out=None) -> Figure:
+def convergence(datas, labels=None, ax=None, out=None, *, overwrite: bool = False) -> Figure:
     """δ-convergence of the branching plate from several runs (RunData or HDF5 paths), e.g. cases 1–3.
 
     Left panel: branch x and the mean x of the final tips (mm) against the horizon δ (mm, from each
@@ -531,4 +534,4 @@ def convergence(datas, labels=None, ax=None, out=None) -> Figure:
     ax_v.set_ylim(bottom=0)
     ax_v.legend(fontsize=7, loc="best")
     _captioned(fig, ax_x, created, datas)
-    return _save(fig, out, *datas)
+    return _save(fig, out, overwrite, *datas)

@@ -174,6 +174,10 @@ def test_a_sweep_member_that_goes_nan_fails(tmp_path, capsys):
     assert rc == 3 and "failed" in stdout and "Traceback" not in err
     assert "jaxpd: load=1e+12: run stopped at step 1" in err and "below the stable step" in err
     assert jaxpd.read_sweep(out).status == ["ok", "failed"]
+    for args in (["sweep", "load", "branching", "--values", "12e6,1e12", "--t-end", "1e-7", "--cpu-devices", "1",
+                  "--quiet", "--json", "--out", tmp_path / "loads2.h5"], ["info", out, "--json"]):
+        stdout = _cli(capsys, *args)[1]  # strict JSON: a failed member's NaN speeds are null
+        json.loads(stdout, parse_constant=lambda name: pytest.fail(f"{name} in the JSON of {args[0]}"))
 
 
 def test_damage_no_crack_tip_accounts_for_is_reported(tmp_path, capsys):
@@ -274,3 +278,82 @@ def test_ctrl_c_keeps_the_file_and_says_how_to_finish(tmp_path, capsys, monkeypa
     out = tmp_path / "stopped.h5"
     _refused(capsys, [*RUN, "--out", out], f"finish it with jaxpd run --resume {out}", code=130)
     assert len(jaxpd.read(out).times) == 1 and read_checkpoint(out).n_dumps == 1
+
+
+def test_a_sweep_stopped_by_ctrl_c_marks_its_unfinished_members(tmp_path, capsys, monkeypatch):
+    import importlib
+
+    sweep_module = importlib.import_module("jaxpd.sweeps.sweep")
+
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep_module, "_run_bucket", interrupt)
+    out = tmp_path / "stopped.h5"
+    _refused(capsys, ["sweep", "load", "branching", "--values", "12e6,13e6", "--t-end", "1e-7", "--cpu-devices", "1",
+                      "--quiet", "--out", out], "interrupted", code=130)
+    assert jaxpd.read_sweep(out).status == ["interrupted", "interrupted"]
+
+
+def test_a_problem_file_is_never_replaced_by_its_run(tmp_path, capsys):
+    problem = tmp_path / "plate.toml"
+    rc, _, err = _cli(capsys, "run", "branching", "--t-end", "1e-7", "--write-problem", problem)
+    assert rc == 0, err
+    before = _contents(problem)
+    _refused(capsys, ["run", problem, "--out", problem, "--overwrite", "--quiet"], "is the input file")
+    _refused(capsys, ["run", "branching", "--write-problem", tmp_path / "b.toml", "--out", tmp_path / "b.h5"],
+             "--write-problem writes the case and stops: drop --out")
+    assert _contents(problem) == before and sorted(tmp_path.iterdir()) == [problem]
+
+
+def test_flags_must_be_booleans_and_images_are_not_replaced_silently(done, tmp_path):
+    sim = jaxpd.branching(1, t_end=1e-7, dump_interval=1e-7)
+    kept = tmp_path / "keep.h5"
+    kept.write_text("a week of results")
+    for call in (lambda: jaxpd.run(sim, kept, overwrite="no"), lambda: jaxpd.sweep([sim], kept, overwrite="no"),
+                 lambda: jaxpd.run(sim, save_fields="yes")):
+        with pytest.raises(ValueError, match="must be True or False, got '(no|yes)' \\(str\\)"):
+            call()
+    image = tmp_path / "fig.png"
+    image.write_bytes(b"not a figure")
+    with pytest.raises(ValueError, match="fig.png exists: pass --overwrite"):
+        jaxpd.plot.damage_map(done, out=image)
+    assert kept.read_text() == "a week of results" and image.read_bytes() == b"not a figure"
+    jaxpd.plot.damage_map(done, out=image, overwrite=True)
+    assert image.read_bytes()[1:4] == b"PNG"
+
+
+def test_python_entry_points_name_what_they_were_given():
+    sim = jaxpd.branching(1, t_end=1e-7, dump_interval=1e-7)
+    for call, words in ((lambda: jaxpd.run("x"), "sim must be a jaxpd Simulation"),
+                        (lambda: jaxpd.sweep([sim, 1]), r"sims\[1\] must be a jaxpd Simulation"),
+                        (lambda: jaxpd.shard(sim, 2.5), "devices must be None"),
+                        (lambda: jaxpd.build_model(sim.lattice, "duran50", 4e-3), "material must be a jaxpd Material")):
+        with pytest.raises(ValueError, match=words):
+            call()
+
+
+@pytest.mark.parametrize("args, words", [
+    (["run", "branching", "--coordinator", "notahostport", "--num-processes", "2", "--process-id", "0"],
+     "coordinator must be HOST:PORT"),
+    (["run", "branching", "--process-id", "0"], "process_id needs num_processes"),
+    (["calibrate", "crack_speed", "--mean-speed", "1500", "--learning-rate", "nan"], "learning_rate must be > 0"),
+    (["calibrate", "crack_speed", "--mean-speed", "1500", "--window", "6e-6", "1e-6"], "0 <= t_start < t_end"),
+    (["sweep", "load", "branching", "--values", "12e6", "--dx", "1e-3"], "--dx sets the lattice of the m study"),
+    (["run", "branching", "--out", ""], "--out must be a file name"),
+])
+def test_options_that_cannot_apply_are_refused(args, words, capsys):
+    _refused(capsys, args, words)
+
+
+def test_environment_process_options_are_named(capsys, monkeypatch):
+    monkeypatch.setenv("JAXPD_NUM_PROCESSES", "abc")
+    _refused(capsys, RUN, "$JAXPD_NUM_PROCESSES must be an integer, got 'abc'")
+
+
+def test_plot_dump_is_for_the_damage_map_and_finished_runs_do_not_resume(done, tmp_path, capsys):
+    _refused(capsys, ["plot", done, "--kind", "summary", "--dump", "1", "--out", tmp_path / "s.png"],
+             "--dump is for --kind damage")
+    before = _contents(done)
+    _refused(capsys, ["run", "--resume", done], "holds a finished run (status ok): there is nothing to resume")
+    assert _contents(done) == before

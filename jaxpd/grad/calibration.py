@@ -42,6 +42,11 @@ class MeanSpeed:
     t_start: float
     t_end: float
 
+    def __post_init__(self):
+        require_positive("target speed", self.speed, "m/s")
+        require(np.isfinite(self.t_start) and np.isfinite(self.t_end) and 0 <= self.t_start < self.t_end,
+                f"the window must be 0 <= t_start < t_end (s), got [{self.t_start}, {self.t_end}]")
+
 
 @dataclasses.dataclass
 class Calibration:
@@ -172,7 +177,6 @@ def _tip_loss(sim: Simulation, target):
         advance = np.concatenate([[0.0], np.cumsum(np.asarray(target.speeds[1:]) * np.diff(times))])
         scale = max(float(np.abs(advance).max()), 1e-6)
         return lambda tips: jnp.mean(((tips - tips[0]) - advance) ** 2) / scale**2
-    require_positive("target speed", target.speed, "m/s")
     return lambda tips: ((window_slope(times, tips, target.t_start, target.t_end) - target.speed) / target.speed) ** 2
 
 
@@ -211,7 +215,8 @@ def calibrate(sim: Simulation, target, *, parameter: str = "s_c", start: float, 
     """
     require_choice("parameter", parameter, PARAMETERS)
     require_positive("start", start)
-    require(steps >= 1, f"steps must be >= 1, got {steps}")
+    require(isinstance(steps, int) and steps >= 1, f"steps must be an integer >= 1, got {steps!r}")
+    require_positive("learning_rate", learning_rate)
     value_and_slope = _value_and_slope(sim, target, parameter, rule)
     optimiser = optax.adam(learning_rate)
     theta = jnp.log(jnp.asarray(start, sim.model.dtype))

@@ -389,13 +389,31 @@ class Checkpoint:
     krylov: np.ndarray
 
 
+def _require_checkpoint(f: h5py.File, path) -> None:
+    """ValueError unless ``f`` (open) is a jaxpd run file with a checkpoint."""
+    require_run_file(f, path)
+    require("checkpoint/current" in f, f"file {path!s} has no checkpoint (it was run with checkpointing off, "
+            "--checkpoint-every 0, or stopped before its first dump)")
+
+
+def ended_status(path) -> str | None:
+    """The summary's status of the run in a jaxpd file with a checkpoint if the run has ended
+    (``"ok"``, ``"failed"``), None if it has not (killed or interrupted); ValueError as
+    :func:`read_checkpoint`. Reads attributes only."""
+
+    def status(f):
+        _require_checkpoint(f, path)
+        summary = json.loads(f.attrs.get("summary", "{}"))
+        return str(summary.get("status", "ended")) if summary else None
+
+    return read_file(path, status)
+
+
 def read_checkpoint(path) -> Checkpoint:
     """The latest complete checkpoint of a jaxpd file; ValueError if it has none."""
 
     def checkpoint(f):
-        require_run_file(f, path)
-        require("checkpoint/current" in f, f"file {path!s} has no checkpoint (it was run with checkpointing off, "
-                "--checkpoint-every 0, or stopped before its first dump)")
+        _require_checkpoint(f, path)
         g = f["checkpoint"]
         paths = json.loads(g.attrs["paths"])
         slot = g[f"slot{int(g['current'][()])}"]

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import h5py
 
-from jaxpd.checks import require
+from jaxpd.checks import require, require_flag
 
 try:
     import fcntl
@@ -87,6 +87,7 @@ def check_output(path, *, overwrite: bool = False, inputs=(), what: str = "outpu
     existing file unless ``overwrite`` (even then one that an HDF5 writer has open). ``what``
     names the file in the message (e.g. "XDMF file").
     """
+    require_flag("overwrite", overwrite)
     path = Path(path)
     require(path.parent.is_dir(), f"{what} {path}: directory {path.parent} does not exist")
     require(not path.is_dir(), f"{what} {path} is a directory: give a file name")

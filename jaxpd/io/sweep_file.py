@@ -5,7 +5,8 @@ Layout::
     /                      attrs: format="jaxpd-sweep", version, study (JSON: what was swept),
                            table (JSON: one row per member, written at the end)
     /members/000, /001, …  one run each, laid out as a single-run file's root (see :mod:`jaxpd.io`),
-                           attrs also: label, status ("running", then "ok" or "failed"), summary
+                           attrs also: label, status ("running", then "ok" or "failed"; "interrupted"
+                           when the sweep stopped before it ended), summary
 
 Every dump is flushed before the next, so an interrupted sweep keeps every completed dump of
 every member.
@@ -65,7 +66,12 @@ class SweepWriter:
         self.file.close()
 
     def close(self) -> None:
+        """Close the file; members still ``"running"`` (the sweep stopped before them) are marked
+        ``"interrupted"``."""
         if self.file.id.valid:
+            for g in self.file["members"].values():
+                if g.attrs["status"] == "running":
+                    g.attrs["status"] = "interrupted"
             self.file.close()
 
 

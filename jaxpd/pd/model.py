@@ -143,6 +143,8 @@ def build_model(
 
     **Returns** ``(model, history0)``.
     """
+    require(isinstance(material, Material), f"material must be a jaxpd Material (e.g. jaxpd.duran50()), got "
+            f"{material!r} ({type(material).__name__})")
     dtype = jnp.dtype(dtype)
     require(dtype in (jnp.dtype("float32"), jnp.dtype("float64")), f"dtype must be float32 or float64, got {dtype}")
     require_dtype_enabled(dtype)

@@ -23,7 +23,7 @@ from jaxpd.checks import require
 from jaxpd.coupling import CoupledModel
 from jaxpd.column_slabs import AXIS
 from jaxpd.pd.slabs import SlabbedPDForce, slab_force
-from jaxpd.run.simulation import Simulation
+from jaxpd.run.simulation import Simulation, require_simulation
 from jaxpd.solve import State
 
 
@@ -31,6 +31,8 @@ def spatial_mesh(devices=None) -> Mesh:
     """A 1-D mesh named ``"x"``: ``devices`` a list of devices, a count (the first that many of
     ``jax.devices()``, every process's), or None (all of them)."""
     available = jax.devices()
+    require(devices is None or isinstance(devices, (int, list, tuple)) and not isinstance(devices, bool),
+            f"devices must be None (all), a count or a list of devices, got {devices!r} ({type(devices).__name__})")
     if devices is None:
         devices = available
     elif isinstance(devices, int):
@@ -65,6 +67,7 @@ def shard(sim: Simulation, devices=None) -> Simulation:
     narrower than two horizons. Works the same across processes started with
     :func:`start_processes`, each building the same ``sim``.
     """
+    require_simulation("sim", sim)
     mesh = spatial_mesh(devices)
     if mesh.size == 1 or sim.mesh is not None:
         require(sim.mesh is None or sim.mesh == mesh, "sim is already sharded over other devices")
@@ -109,6 +112,37 @@ def _slabbed(sim: Simulation) -> SlabbedPDForce:
 PROCESS_ENV = dict(coordinator="JAXPD_COORDINATOR", num_processes="JAXPD_NUM_PROCESSES", process_id="JAXPD_PROCESS_ID")
 
 
+def process_options(coordinator=None, num_processes=None, process_id=None) -> dict:
+    """The options of :func:`start_processes`, each None falling back to its environment variable
+    (:data:`PROCESS_ENV`), checked: ``coordinator`` HOST:PORT (port 1–65535), ``num_processes`` an
+    integer ≥ 1, ``process_id`` in [0, num_processes − 1] (and only with ``num_processes``)."""
+    given = dict(coordinator=coordinator, num_processes=num_processes, process_id=process_id)
+    names = {}
+    for key, name in PROCESS_ENV.items():
+        names[key] = key
+        if given[key] is None and os.environ.get(name):
+            given[key], names[key] = os.environ[name], f"${name}"
+    for key in ("num_processes", "process_id"):
+        if given[key] is not None:
+            try:
+                given[key] = int(given[key])
+            except ValueError:
+                raise ValueError(f"{names[key]} must be an integer, got {given[key]!r}") from None
+    address = given["coordinator"]
+    if address is not None:
+        host, _, port = str(address).rpartition(":")
+        require(bool(host) and port.isdigit() and 1 <= int(port) <= 65535,
+                f"{names['coordinator']} must be HOST:PORT with a port in [1, 65535], got {address!r}")
+    n = given["num_processes"]
+    if n is not None:
+        require(n >= 1, f"{names['num_processes']} must be >= 1, got {n}")
+    if given["process_id"] is not None:
+        require(n is not None, f"{names['process_id']} needs num_processes (or ${PROCESS_ENV['num_processes']})")
+        require(0 <= given["process_id"] < n,
+                f"{names['process_id']} must be in [0, num_processes - 1], got {given['process_id']}")
+    return given
+
+
 def start_processes(coordinator: str | None = None, num_processes: int | None = None,
                     process_id: int | None = None) -> None:
     """Join the processes of one run (``jax.distributed.initialize``), before any JAX array exists.
@@ -118,21 +152,11 @@ def start_processes(coordinator: str | None = None, num_processes: int | None = 
     with none of them set, JAX reads its cluster's own variables (SLURM, Open MPI). On a CPU the
     processes talk through gloo.
     """
-    given = dict(coordinator=coordinator, num_processes=num_processes, process_id=process_id)
-    for key, name in PROCESS_ENV.items():
-        if given[key] is None and os.environ.get(name):
-            given[key] = os.environ[name]
-    for key in ("num_processes", "process_id"):
-        if given[key] is not None:
-            try:
-                given[key] = int(given[key])
-            except ValueError:
-                raise ValueError(f"{key} must be an integer, got {given[key]!r}") from None
-    if given["num_processes"] is not None:
-        require(given["num_processes"] >= 1, f"num_processes must be >= 1, got {given['num_processes']}")
-    if given["process_id"] is not None:
-        require(given["num_processes"] is not None and 0 <= given["process_id"] < given["num_processes"],
-                f"process_id must be in [0, num_processes - 1], got {given['process_id']}")
+    given = process_options(coordinator, num_processes, process_id)
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
-    jax.distributed.initialize(coordinator_address=given["coordinator"], num_processes=given["num_processes"],
-                               process_id=given["process_id"])
+    try:
+        jax.distributed.initialize(coordinator_address=given["coordinator"], num_processes=given["num_processes"],
+                                   process_id=given["process_id"])
+    except ValueError as err:  # e.g. no coordinator given and no cluster variables to read it from
+        raise ValueError(f"the processes cannot start: {err} (give coordinator HOST:PORT, num_processes and "
+                         f"process_id, or set ${PROCESS_ENV['coordinator']} and the others)") from None

@@ -14,13 +14,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxpd.checks import require, warn
+from jaxpd.checks import require, require_flag, warn
 from jaxpd.io.hdf5 import DAMAGE_DTYPE, FIELDS, DumpWriter, read, read_checkpoint, require_idle
 from jaxpd.observe import CrackHistory
 from jaxpd.pd.table import BondTable, bond_table, intact_flags
 from jaxpd.arrays import to_host
 from jaxpd.run.devices import placed_state, whole_state
-from jaxpd.run.simulation import Simulation
+from jaxpd.run.simulation import Simulation, require_simulation
 from jaxpd.run.summary import summarize_simulation
 from jaxpd.solve import RESULTS, DirectAdjoint, State, simulate
 
@@ -163,6 +163,9 @@ def run(sim: Simulation, out=None, *, save_fields: bool = False, keep_fields: bo
     when the state stops being healthy; the file keeps every dump before that. Warnings of the
     summary (damage away from the tracked cracks) are also issued as :class:`~jaxpd.checks.JaxpdWarning`.
     """
+    require_simulation("sim", sim)
+    for name, flag in dict(save_fields=save_fields, keep_fields=keep_fields, overwrite=overwrite).items():
+        require_flag(name, flag)
     require(isinstance(checkpoint_every, int) and 0 <= checkpoint_every <= MAX_CHECKPOINT_EVERY,
             f"checkpoint_every must be an integer in [0, {MAX_CHECKPOINT_EVERY}], got {checkpoint_every!r}")
     if sim.adapt is not None:
@@ -212,6 +215,7 @@ def resume(path, sim: Simulation, *, progress: bool | None = None) -> Result:
     its state does not fit ``sim``, or another process is still writing it. The result has the
     fields (:class:`Result`) when the file saved them, else None.
     """
+    require_simulation("sim", sim)
     require(sim.adapt is None, "resuming an adaptive run is not supported: the checkpoint keeps the state, not "
             "the region and crack tracks it was switched with; run it again")
     require_idle(path)

@@ -60,6 +60,12 @@ class Simulation:
         return str(self.model.dtype)
 
 
+def require_simulation(name: str, value) -> None:
+    """``value`` is a :class:`Simulation` (ValueError naming ``name`` and what was given)."""
+    require(isinstance(value, Simulation), f"{name} must be a jaxpd Simulation (from a case function such as "
+            f"jaxpd.branching, or jaxpd.discretise), got {type(value).__name__}")
+
+
 def check_times(dt, t_end, dump_interval) -> None:
     """ValueError unless ``dt``, ``t_end`` and ``dump_interval`` (s) are numbers > 0 and ``t_end``
     is at most :data:`MAX_STEPS` steps of ``dt`` (cheap: the case functions call it before building)."""

@@ -27,6 +27,7 @@ from jaxpd.checks import JaxpdWarning, require, warn
 from jaxpd.io.hdf5 import DAMAGE_DTYPE
 from jaxpd.observe import CrackHistory
 from jaxpd.run import Simulation, summarize_simulation
+from jaxpd.run.simulation import require_simulation
 from jaxpd.solve import RESULTS
 from jaxpd.sweeps import batch, padding
 
@@ -249,6 +250,8 @@ def sweep(sims: Sequence[Simulation], out=None, *, labels: Sequence[str] | None 
     """
     sims = list(sims)
     require(len(sims) > 0, "sweep needs at least one member")
+    for k, s in enumerate(sims):
+        require_simulation(f"sims[{k}]", s)
     require(all(s.mesh is None for s in sims), "sweep members must be on one device each (not jaxpd.shard()ed): "
             "a sweep spreads its members over the devices itself")
     labels = [f"{s.name}[{k}]" for k, s in enumerate(sims)] if labels is None else list(labels)
