@@ -49,3 +49,41 @@ def test_material_is_a_differentiable_pytree():
     sc = float(jaxpd.critical_stretch(jaxpd.duran50(), 4e-3))
     assert float(grad) == pytest.approx(-0.5 * sc / 65e9, rel=1e-4)
     assert np.isfinite(float(grad))
+
+
+def _plate(material: dict, dtype: str = "float32") -> dict:
+    """A 4 × 4 mm plate problem of ``material`` (Δx = 1 mm, δ = 3 mm)."""
+    return dict(name="plate", body=[{"add": {"rectangle": [0.0, 0.0, 4e-3, 4e-3]}}], material=material,
+                discretisation=dict(dx=1e-3, horizon=3e-3), time=dict(dt=1e-8, t_end=1e-7, dump_interval=1e-7),
+                model={"dtype": dtype})
+
+
+@pytest.mark.parametrize("field, value, words", [
+    ("rho", 1e300, "material.rho must lie in the range of float32 (magnitude 1.2e-38 to 3.4e+38 kg/m^3), got 1e+300"),
+    ("thickness", 1e-300, "material.thickness must lie in the range of float32 (magnitude 1.2e-38 to 3.4e+38 m), "
+                          "got 1e-300"),
+    ("E", 1e39, "material.E must lie in the range of float32 (magnitude 1.2e-38 to 3.4e+38 Pa), got 1e+39"),
+])
+def test_material_beyond_the_run_dtype_is_refused(field, value, words):
+    """A constant finite in float64 but inf or 0 in the run's float32 (a stable step of inf or nan s)."""
+    with pytest.raises(ValueError) as err:
+        jaxpd.Problem.from_dict(_plate({"preset": "duran50", field: value}))
+    assert words in str(err.value)
+    jaxpd.Problem.from_dict(_plate({"preset": "duran50", field: value}, "float64"))
+
+
+@pytest.mark.parametrize("field, value, words", [
+    ("thickness", 1e-30, "the micromodulus 9E/(pi h delta^3) of material.E, material.thickness and "
+                         "discretisation.horizon must lie in the range of float32 (magnitude 1.2e-38 to 3.4e+38 N/m^6)"),
+    ("thickness", 1e-15, "the squared nodal volume (dx^2 h)^2 of material.thickness and discretisation.dx must lie"),
+    ("E", 1e-37, "the bond stiffness c0 (dx^2 h)^2 of material.E, material.thickness, discretisation.dx and horizon "
+                 "must lie in the range of float32"),
+])
+def test_material_whose_model_overflows_the_run_dtype_is_refused(field, value, words):
+    """Each constant fits float32, the model's products of them and of dx, horizon do not."""
+    from jaxpd.problem import layout
+
+    with pytest.raises(ValueError) as err:
+        layout(jaxpd.Problem.from_dict(_plate({"preset": "duran50", field: value})))
+    assert words in str(err.value)
+    layout(jaxpd.Problem.from_dict(_plate({"preset": "duran50", field: value}, "float64")))

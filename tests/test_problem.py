@@ -1,7 +1,9 @@
 """The problem layer: checked descriptions, problem files, one builder for every model, timed loads,
 PD regions of any shape, and a built-in case written as a file that runs bit for bit the same."""
 
+import datetime
 import json
+import re
 
 import jax
 import jax.numpy as jnp
@@ -14,6 +16,8 @@ from jaxpd.model import REGIONS
 from jaxpd.problem import Problem, discretise, layout, read_problem, to_toml, write_problem
 
 DX = 1e-3
+PLATE = {"add": {"rectangle": [0.0, 0.0, 30e-3, 12e-3]}}
+RASTER = {"origin": [0.0, 0.0], "spacing": 1e-3, "cells": [[1, 0], [0, 1]]}
 
 
 def cli(capsys, *args):
@@ -76,6 +80,97 @@ def test_inconsistent_problems_are_refused_before_building(change, words):
     with pytest.raises(ValueError) as err:
         discretise(problem)
     assert words in str(err.value)
+
+
+@pytest.mark.parametrize("change, words", [
+    (dict(loads=[{"kind": "traction", "set": ["top"], "value": 1e6}]),
+     "loads[0].set must name a point set of [sets] (top, bottom, grips), got ['top']"),
+    (dict(no_fail=[["grips"]]), "no_fail must be a list of point-set names of [sets] (top, bottom, grips), got [['grips']]"),
+    (dict(body=[PLATE, {"subtract": {"raster": dict(RASTER, spacing=[1e-3])}}]),
+     "body[1].subtract.raster.spacing must be a number > 0 (m), got [0.001]"),
+    (dict(references={"when": datetime.date(1979, 5, 27)}),
+     "references.when must be a string, number, boolean, table or list, got datetime.date(1979, 5, 27) (date)"),
+    (dict(cracks=[{"points": [[0.0, 6e-3], [10e-3, 6e-3]]}, {"points": [[20e-3, 6e-3], [25e-3, 6e-3]]}],
+          loads=[{"kind": "pressure", "crack": True, "value": 1e6}]), "loads[0].crack must be a crack index in [0, 1], got True"),
+    (dict(model={"kind": "adaptive", "adaptive": {"margin": [1e-3]}}), "model.adaptive.margin must be a number > 0, got [0.001]"),
+    (dict(model={"kind": "adaptive", "adaptive": {"pd_capacity": "abc"}}),
+     "model.adaptive.pd_capacity must be an integer >= 1, got 'abc'"),
+    (dict(discretisation=dict(dx=10**400, horizon=3e-3)), "discretisation.dx must be a number > 0, got 1000"),
+    (dict(cracks=[{"points": [[0.0, 6e-3], [1e-300, 6e-3]]}]), "cracks[0].points must not repeat a point"),
+    (dict(sets={"a": {"box": ["x", 0, 1, 1]}}, loads=[], no_fail=[]),
+     "sets.a.box must be 4 numbers [xmin, ymin, xmax, ymax] (m), got ['x', 0, 1, 1]"),
+])
+def test_values_of_the_wrong_type_are_refused_naming_the_key(change, words):
+    """Each value is checked for its type where the problem is read, so none reaches code that
+    assumes a string or a number (a TypeError, or an OverflowError, at the CLI: a traceback)."""
+    with pytest.raises(ValueError) as err:
+        Problem.from_dict(_spec(**change))
+    assert words in str(err.value)
+
+
+@pytest.mark.parametrize("shape, words", [
+    ({"rectangle": ["a", 0, 30e-3, 12e-3]}, "body[0].add.rectangle must be 4 numbers [xmin, ymin, xmax, ymax] (m), got ['a',"),
+    ({"rectangle": [[0, 0], 0, 30e-3, 12e-3]}, "body[0].add.rectangle must be 4 numbers [xmin, ymin, xmax, ymax] (m)"),
+    ({"rectangle": [0, 0, True, 12e-3]}, "body[0].add.rectangle must be 4 numbers [xmin, ymin, xmax, ymax] (m)"),
+    ({"circle": [0, 0, "r"]}, "body[0].add.circle must be 3 numbers [x, y, radius] (m), got [0, 0, 'r']"),
+    ({"polygon": [[0, 0], [30e-3], [30e-3, 12e-3]]}, "body[0].add.polygon[1] must be 2 numbers [x, y] (m), got [0.03]"),
+    ({"polygon": [[0, 0], ["x", 0], [30e-3, 12e-3]]}, "body[0].add.polygon[1] must be 2 numbers [x, y] (m), got ['x', 0]"),
+    ({"raster": dict(RASTER, cells=[[1, 0], [1]])}, "body[0].add.raster.cells must be a non-empty 2D list of 0/1, its rows"),
+    ({"raster": dict(RASTER, spacing="abc")}, "body[0].add.raster.spacing must be a number > 0 (m), got 'abc'"),
+    ({"raster": dict(RASTER, spacing=1e400)}, "body[0].add.raster.spacing must be a number > 0 (m), got inf"),
+])
+def test_malformed_shapes_are_refused_naming_the_key(shape, words):
+    with pytest.raises(ValueError) as err:
+        Problem.from_dict(_spec(body=[{"add": shape}]))
+    assert words in str(err.value)
+
+
+def test_problem_files_that_do_not_read_are_refused_naming_the_file_and_key(tmp_path, capsys):
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(ValueError, match=f"problem file {re.escape(str(binary))} is not valid TOML: 'utf-8' codec"):
+        read_problem(binary)
+    dated = tmp_path / "dated.toml"
+    dated.write_text(to_toml(Problem.from_dict(_spec(references={"when": "then"}))).replace('"then"', "1979-05-27"))
+    with pytest.raises(ValueError, match=f"problem file {re.escape(str(dated))}: references.when must be a string"):
+        read_problem(dated)
+    listed = tmp_path / "listed.json"
+    listed.write_text(json.dumps(_spec(loads=[{"kind": "traction", "set": ["top"], "value": 1e6}])))
+    rc, _, err = cli(capsys, "check", listed)
+    assert rc == 2 and err.strip() == (f"jaxpd: error: problem file {listed}: loads[0].set must name a point set of "
+                                       "[sets] (top, bottom, grips), got ['top']")
+
+
+def test_an_edge_set_off_a_lattice_that_dx_does_not_fit_names_dx():
+    """At dx = 0.7 mm the lattice over a 12 mm high plate holds 18 rows, the top one at y = 12.25 mm,
+    outside the body: the top edge set is empty because dx does not divide the plate's height."""
+    problem = Problem.from_dict(_spec(discretisation=dict(dx=0.7e-3, horizon=3e-3)))
+    with pytest.raises(ValueError, match=re.escape("sets.top selects no node of the body: discretisation.dx = 0.0007 m "
+                                                   "must divide the body's size 0.03 x 0.012 m")):
+        layout(problem)
+    assert layout(Problem.from_dict(_spec(discretisation=dict(dx=0.95e-3, horizon=3e-3)))).sets["top"].any()
+
+
+@pytest.mark.parametrize("change, words", [
+    (dict(loads=[{"kind": "traction", "set": "top", "value": 1e300}]),
+     "loads[0].value must lie in the range of float32 (magnitude at most 3.4e+38 Pa), got 1e+300"),
+    (dict(loads=[{"kind": "velocity", "set": "top", "value": ["free", -1e39]}]),
+     "loads[0].value must lie in the range of float32 (magnitude at most 3.4e+38 m/s), got -1e+39"),
+    (dict(discretisation=dict(dx=1e-300, horizon=3e-3)),
+     "discretisation.dx must lie in the range of float32 (magnitude 1.2e-38 to 3.4e+38 m), got 1e-300"),
+])
+def test_values_beyond_the_range_of_the_run_dtype_are_refused(change, words):
+    """Finite in float64, inf or 0 in float32: refused before the build, accepted for a float64 run."""
+    with pytest.raises(ValueError) as err:
+        Problem.from_dict(_spec(**change))
+    assert words in str(err.value)
+    Problem.from_dict(_spec(**change, model={"dtype": "float64"}))
+
+
+def test_a_case_load_beyond_float32_is_refused_before_the_build():
+    with pytest.raises(ValueError, match=re.escape("load must lie in the range of float32 (magnitude at most 3.4e+38 "
+                                                   "Pa), got 1e+300")):
+        jaxpd.branching(load=1e300)
 
 
 def test_cli_refuses_a_bad_problem_file_in_one_line(tmp_path, capsys):

@@ -16,7 +16,7 @@ from jaxpd.geometry import Lattice, Segment
 from jaxpd.materials import PRESETS, Material
 from jaxpd.problem import Problem, discretise
 from jaxpd.problem.memory import require_fits
-from jaxpd.problem.spec import MATERIAL_FIELDS
+from jaxpd.problem.spec import MATERIAL_FIELDS, require_in_dtype
 from jaxpd.run import Simulation
 from jaxpd.run.simulation import check_times
 
@@ -114,6 +114,8 @@ def _plate(default_material, name, options, *, case, dx, horizon, load, t_end, d
     require_choice("case", case, tuple(HORIZONS))
     check_times(dt, t_end, dump_interval)
     require_finite("load", load, "Pa")
+    require_choice("dtype", dtype, ("float32", "float64"))
+    require_in_dtype("load", float(load), dtype, "Pa")
     material, material_name = _material(default_material, material, G_c)
     horizon = HORIZONS[case] if horizon is None else horizon
     require_positive("horizon", horizon, "m")

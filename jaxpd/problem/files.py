@@ -17,10 +17,10 @@ def read_problem(path) -> Problem:
     naming the file (unreadable, malformed) or the bad key."""
     path = Path(path)
     require(path.is_file(), f"problem file {path} does not exist")
-    text = path.read_text(encoding="utf-8")
     try:
+        text = path.read_text(encoding="utf-8")
         spec = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as err:
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError, json.JSONDecodeError) as err:
         raise ValueError(f"problem file {path} is not valid {'JSON' if path.suffix == '.json' else 'TOML'}: "
                          f"{err}") from None
     try:

@@ -10,11 +10,11 @@ from scipy import ndimage
 
 from jaxpd.checks import require
 from jaxpd.geometry import Lattice, Segment
-from jaxpd.materials import PRESETS, Material
+from jaxpd.materials import PRESETS, Material, micromodulus
 from jaxpd.pd.model import traction_load
 from jaxpd.problem.memory import require_fits
 from jaxpd.problem.shapes import bounds, contains
-from jaxpd.problem.spec import MATERIAL_FIELDS, Problem
+from jaxpd.problem.spec import MATERIAL_FIELDS, Problem, require_in_dtype
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,12 +56,17 @@ def material_of(spec: dict) -> Material:
     return base.replace(**given) if given else base
 
 
+def _extent(problem: Problem) -> tuple[float, float, float, float]:
+    """``(x0, y0, length, height)`` (m): the bounding box of the body's added shapes."""
+    boxes = np.array([bounds(part["add"]) for part in problem.spec["body"] if "add" in part])
+    x0, y0 = boxes[:, 0].min(), boxes[:, 1].min()
+    return x0, y0, boxes[:, 2].max() - x0, boxes[:, 3].max() - y0
+
+
 def _lattice(problem: Problem, thickness: float) -> Lattice:
     """The lattice covering the bounding box of the body's added shapes, from its lower-left corner."""
     dx = float(problem.spec["discretisation"]["dx"])
-    boxes = np.array([bounds(part["add"]) for part in problem.spec["body"] if "add" in part])
-    x0, y0 = boxes[:, 0].min(), boxes[:, 1].min()
-    length, height = boxes[:, 2].max() - x0, boxes[:, 3].max() - y0
+    x0, y0, length, height = _extent(problem)
     if x0 == 0.0 and y0 == 0.0:
         try:  # the paper's plates: exactly Lattice.rectangle
             return Lattice.rectangle(length, height, dx, thickness)
@@ -69,6 +74,35 @@ def _lattice(problem: Problem, thickness: float) -> Lattice:
             pass
     nx, ny = (max(1, int(np.ceil(v / dx - 1e-9))) for v in (length, height))
     return Lattice(nx=nx, ny=ny, dx=dx, thickness=thickness, origin=(float(x0), float(y0)))
+
+
+def _misfit(problem: Problem, lattice: Lattice) -> str:
+    """Why an edge set may select no node: "" when the lattice ends on the body's bounding box;
+    else dx does not divide its size, and the lattice's outermost node rows/columns overhang it."""
+    _, _, length, height = _extent(problem)
+    if max(lattice.length - length, lattice.height - height) < 1e-6 * lattice.dx:
+        return ""
+    return (f": discretisation.dx = {lattice.dx:g} m must divide the body's size {length:g} x {height:g} m, or the "
+            "lattice's outermost node rows and columns, which edge sets select, lie outside the body")
+
+
+def _require_model_in_dtype(problem: Problem, lattice: Lattice, material: Material) -> None:
+    """The products of the material and the lattice that a model holds in the run's dtype neither
+    overflow nor underflow it: the nodal mass ρV and the bond stiffness c0 V² β, whose factors the
+    micromodulus c0 and V² are cast apart (V = Δx² h, the nodal volume). ValueError naming the keys."""
+    dtype, horizon = problem.spec["model"]["dtype"], float(problem.spec["discretisation"]["horizon"])
+    volume = lattice.volume
+    with np.errstate(over="ignore", under="ignore"):
+        c0 = float(micromodulus(material, horizon))
+    for what, value, unit in (
+        ("the nodal mass rho dx^2 h of material.rho, material.thickness and discretisation.dx",
+         float(material.rho) * volume, "kg"),
+        ("the micromodulus 9E/(pi h delta^3) of material.E, material.thickness and discretisation.horizon", c0, "N/m^6"),
+        ("the squared nodal volume (dx^2 h)^2 of material.thickness and discretisation.dx", volume * volume, "m^6"),
+        ("the bond stiffness c0 (dx^2 h)^2 of material.E, material.thickness, discretisation.dx and horizon",
+         c0 * volume * volume, "N"),
+    ):
+        require_in_dtype(what, value, dtype, unit, nonzero=True)
 
 
 def _body(problem: Problem, lattice: Lattice) -> np.ndarray:
@@ -123,7 +157,8 @@ def _side(segment: Segment, x: np.ndarray, y: np.ndarray):
     return along, offset
 
 
-def _point_set(name: str, spec: dict, lattice: Lattice, body: np.ndarray, cracks) -> np.ndarray:
+def _point_set(name: str, spec: dict, lattice: Lattice, body: np.ndarray, cracks, misfit: str) -> np.ndarray:
+    """The nodes of the point set ``name``; ``misfit``: what to add when an edge set selects none (:func:`_misfit`)."""
     (kind, value), = spec.items()
     x, y = lattice.coordinates()
     tol = 1e-9 * lattice.dx
@@ -143,7 +178,7 @@ def _point_set(name: str, spec: dict, lattice: Lattice, body: np.ndarray, cracks
                 band &= (offset > 0) if side == "left" else (offset < 0)
             mask |= band
     mask &= body
-    require(mask.any(), f"sets.{name} selects no node of the body")
+    require(mask.any(), f"sets.{name} selects no node of the body{misfit if kind in ('edge', 'near_edges') else ''}")
     return mask
 
 
@@ -216,13 +251,16 @@ def _pd_nodes(problem: Problem, lattice: Lattice, body, sets):
 
 def layout(problem: Problem) -> Layout:
     """Lay ``problem`` out on its lattice, refusing (ValueError, naming the key) what does not fit:
-    a body without nodes or in several pieces, a crack outside the body, an empty point set."""
+    a material and dx whose model overflows its dtype, a body without nodes or in several pieces, a
+    crack outside the body, an empty point set."""
     material = material_of(problem.spec["material"])
     lattice = _lattice(problem, float(material.thickness))
     require_fits(lattice, float(problem.spec["discretisation"]["horizon"]))
+    _require_model_in_dtype(problem, lattice, material)
     body = _body(problem, lattice)
     cracks, tracked = _cracks(problem, lattice, body)
-    sets = {name: _point_set(name, spec, lattice, body, cracks) for name, spec in problem.spec["sets"].items()}
+    misfit = _misfit(problem, lattice)
+    sets = {name: _point_set(name, spec, lattice, body, cracks, misfit) for name, spec in problem.spec["sets"].items()}
     load, timed_loads, mask, velocity, timed_velocities = _loads(problem, lattice, body, sets, cracks)
     no_fail = None
     for name in problem.spec["no_fail"]:

@@ -22,7 +22,8 @@ The layout (every length in m, time in s, stress in Pa; `[...]` optional, with i
                  time = t} (0 to 1 over t, then 1) | {kind = "table", times = [...], values = [...]}]
     [no_fail = ["NAME", ...]]                         # point sets whose bonds never break
     [model]      [kind = "pd" | "xfem" | "coupled" | "adaptive"], [pd_region = "NAME" or SHAPE],
-                 [dtype = "float32"], [adaptive = {margin, wake, tube (m), pd_capacity, switch_every,
+                 [dtype = "float32" (the material constants and load values must lie in its range)],
+                 [adaptive = {margin, wake, tube (m), pd_capacity, switch_every,
                  element_capacity, lattice_stiffness}] (see :class:`jaxpd.adaptive.AdaptiveOptions`)
     [references] published numbers to compare with (jaxpd.cases.references)
 
@@ -34,19 +35,23 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import json
 import math
+
+import numpy as np
 
 from jaxpd.checks import require, require_choice
 from jaxpd.materials import PRESETS
 from jaxpd.adaptive.division import AdaptiveOptions
-from jaxpd.problem.shapes import check_shape
+from jaxpd.problem.shapes import check_shape, is_number
 
 MODEL_KINDS = ("pd", "xfem", "coupled", "adaptive")
 LOAD_KINDS = ("traction", "pressure", "body_force", "velocity")
 SET_KINDS = ("box", "circle", "polygon", "edge", "near_edges", "crack_band")
 SIDES = ("left", "right", "bottom", "top")
 MATERIAL_FIELDS = ("E", "nu", "rho", "G_c", "thickness")
+#: The SI units of the material constants (s_c: dimensionless) and of each load kind's value.
+MATERIAL_UNITS = {"E": "Pa", "rho": "kg/m^3", "G_c": "J/m^2", "thickness": "m", "s_c": ""}
+LOAD_UNITS = {"traction": "Pa", "pressure": "Pa", "body_force": "N/m^3", "velocity": "m/s"}
 _TOP = ("name", "body", "allow_disconnected", "material", "discretisation", "time", "cracks", "sets", "loads",
         "no_fail", "model", "references")
 _DEFAULTS = {
@@ -75,17 +80,51 @@ def _keys(key: str, value: dict, allowed) -> None:
 
 
 def _number(key: str, value, *, positive=False, nonnegative=False) -> float:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    ok = ok and (not positive or value > 0) and (not nonnegative or value >= 0)
+    ok = is_number(value) and (not positive or value > 0) and (not nonnegative or value >= 0)
     need = "a number > 0" if positive else "a number >= 0" if nonnegative else "a finite number"
     require(ok, f"{key} must be {need}, got {value!r}")
     return float(value)
 
 
+def require_in_dtype(key: str, value: float, dtype: str, unit: str, *, nonzero: bool = False) -> None:
+    """``value`` does not overflow the run's float ``dtype`` (a number finite in float64 may be inf
+    in float32), nor underflow it to 0 when ``nonzero``: ValueError naming ``key`` and the range."""
+    info = np.finfo(dtype)
+    low, high = float(info.tiny) if nonzero else 0.0, float(info.max)  # Python floats: compared in float64
+    size = f"{low:.2g} to {high:.2g}" if nonzero else f"at most {high:.2g}"
+    require(low <= abs(value) <= high,
+            f"{key} must lie in the range of {dtype} (magnitude {size}{' ' + unit if unit else ''}), got {value:.3g}")
+
+
+def _amount(key: str, value, dtype: str, unit: str) -> None:
+    """``value`` is a number > 0 that the run holds in ``dtype`` (``unit``: its SI unit)."""
+    _number(key, value, positive=True)
+    require_in_dtype(key, value, dtype, unit, nonzero=True)
+
+
+def _crack_index(key: str, value, n_cracks: int) -> None:
+    require(isinstance(value, int) and not isinstance(value, bool) and 0 <= value < n_cracks,
+            f"{key} must be a crack index in [0, {n_cracks - 1}], got {value!r}")
+
+
+def _require_plain(key: str, value) -> None:
+    """``value`` is plain JSON data (tables with string keys, lists, strings, numbers, booleans),
+    so the problem can be written as a file: a TOML date or a Python object is refused naming ``key``."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            require(isinstance(k, str), f"{key or 'the problem'} must have string keys, got {k!r}")
+            _require_plain(f"{key}.{k}" if key else k, v)
+    elif isinstance(value, (list, tuple)):
+        for j, v in enumerate(value):
+            _require_plain(f"{key}[{j}]", v)
+    else:
+        require(value is None or isinstance(value, (str, int, float)), f"{key} must be a string, number, "
+                f"boolean, table or list, got {value!r} ({type(value).__name__})")
+
+
 def _vector(key: str, value, allow_free=False) -> list:
     ok = isinstance(value, (list, tuple)) and len(value) == 2
-    ok = ok and all((allow_free and v == "free") or (isinstance(v, (int, float)) and not isinstance(v, bool)
-                                                      and math.isfinite(v)) for v in value)
+    ok = ok and all((allow_free and v == "free") or is_number(v) for v in value)
     free = ' or "free"' if allow_free else ""
     require(ok, f"{key} must be [x, y] numbers{free}, got {value!r}")
     return list(value)
@@ -113,7 +152,7 @@ def _check_set(key: str, spec: dict, n_cracks: int) -> None:
             f"{key} must have exactly one of the keys {', '.join(SET_KINDS)}, got {spec!r}")
     kind, value = next(iter(spec.items()))
     if kind in ("box", "circle", "polygon"):
-        check_shape(key, {"rectangle" if kind == "box" else kind: value})
+        check_shape(key, {"rectangle" if kind == "box" else kind: value}, kind)
     elif kind == "edge":
         require_choice(f"{key}.edge", value, SIDES)
     elif kind == "near_edges":
@@ -124,42 +163,41 @@ def _check_set(key: str, spec: dict, n_cracks: int) -> None:
         _number(f"{key}.near_edges.distance", value.get("distance"), nonnegative=True)
     else:
         _keys(f"{key}.crack_band", value, ("crack", "width", "side"))
-        crack = value.get("crack")
-        require(isinstance(crack, int) and 0 <= crack < n_cracks,
-                f"{key}.crack_band.crack must be a crack index in [0, {n_cracks - 1}], got {crack!r}")
+        _crack_index(f"{key}.crack_band.crack", value.get("crack"), n_cracks)
         _number(f"{key}.crack_band.width", value.get("width"), positive=True)
         require_choice(f"{key}.crack_band.side", value.get("side", "both"), ("both", "left", "right"))
 
 
-def _check_load(key: str, load: dict, sets: dict, n_cracks: int) -> dict:
+def _check_load(key: str, load: dict, sets: dict, n_cracks: int, dtype: str) -> dict:
     require(isinstance(load, dict), f"{key} must be a table, got {load!r}")
     kind = load.get("kind")
     require_choice(f"{key}.kind", kind, LOAD_KINDS)
     target = "crack" if kind == "pressure" else "set"
     _keys(key, load, ("kind", target, "value", "amplitude"))
+    out = dict(load)
+    value = load.get("value")
     if kind == "pressure":
-        crack = load.get("crack")
-        require(isinstance(crack, int) and 0 <= crack < n_cracks,
-                f"{key}.crack must be a crack index in [0, {n_cracks - 1}], got {crack!r}")
-        _number(f"{key}.value", load.get("value"))
+        _crack_index(f"{key}.crack", load.get("crack"), n_cracks)
+        _number(f"{key}.value", value)
     else:
-        require(load.get("set") in sets, f"{key}.set must name a point set of [sets] "
-                f"({', '.join(sets) or 'none defined'}), got {load.get('set')!r}")
-        value = load.get("value")
-        if kind == "traction" and not isinstance(value, list):
-            edge = sets[load["set"]]
-            require("edge" in edge, f"{key}.value: a number (normal tension) needs an edge set; give [tx, ty] Pa "
-                    f"for the set {load['set']!r}")
+        name = load.get("set")
+        require(isinstance(name, str) and name in sets, f"{key}.set must name a point set of [sets] "
+                f"({', '.join(sets) or 'none defined'}), got {name!r}")
+        if kind == "traction" and not isinstance(value, (list, tuple)):
+            require("edge" in sets[name], f"{key}.value: a number (normal tension) needs an edge set; give [tx, ty] "
+                    f"Pa for the set {name!r}")
             _number(f"{key}.value", value)
         else:
-            _vector(f"{key}.value", value, allow_free=kind == "velocity")
-    out = dict(load)
+            out["value"] = _vector(f"{key}.value", value, allow_free=kind == "velocity")
+    for v in out["value"] if isinstance(out["value"], list) else [out["value"]]:
+        if v != "free":
+            require_in_dtype(f"{key}.value", v, dtype, LOAD_UNITS[kind])
     out.setdefault("amplitude", {"kind": "constant"})
     _check_amplitude(f"{key}.amplitude", out["amplitude"])
     return out
 
 
-def _check_material(spec: dict) -> None:
+def _check_material(spec: dict, dtype: str) -> None:
     _keys("material", spec, _SECTIONS["material"])
     preset = spec.get("preset")
     if preset is None:
@@ -168,10 +206,11 @@ def _check_material(spec: dict) -> None:
                 f"(or set material.preset to one of {', '.join(PRESETS)})")
     else:
         require_choice("material.preset", preset, tuple(PRESETS))
-    for f in MATERIAL_FIELDS + ("s_c",):
+    for f, unit in MATERIAL_UNITS.items():
         if f in spec:
-            _number(f"material.{f}", spec[f], positive=f != "nu")
+            _amount(f"material.{f}", spec[f], dtype, unit)
     if "nu" in spec:
+        _number("material.nu", spec["nu"])
         require(-1 < spec["nu"] < 0.5, f"material.nu must be in (-1, 0.5), got {spec['nu']!r}")
 
 
@@ -202,16 +241,18 @@ class Problem:
         for section, required in _REQUIRED.items():
             for key in required:
                 require(key in spec[section], f"{section}.{key} is missing")
-        _check_material(spec["material"])
+        m = spec["model"]
+        require_choice("model.dtype", m["dtype"], ("float32", "float64"))
+        _check_material(spec["material"], m["dtype"])
         cls._check_body(spec["body"])
         d = spec["discretisation"]
-        _number("discretisation.dx", d["dx"], positive=True)
-        _number("discretisation.horizon", d["horizon"], positive=True)
+        _amount("discretisation.dx", d["dx"], m["dtype"], "m")
+        _amount("discretisation.horizon", d["horizon"], m["dtype"], "m")
         require(d["horizon"] >= d["dx"], f"discretisation.horizon must be >= dx = {d['dx']} m, got {d['horizon']}")
         require_choice("discretisation.partial_volume", d["partial_volume"], ("full", "linear", "exact"))
         t = spec["time"]
         for key in ("dt", "t_end", "dump_interval"):
-            _number(f"time.{key}", t[key], positive=True)
+            _amount(f"time.{key}", t[key], m["dtype"], "s")
         require_choice("time.scheme", t["scheme"], ("explicit", "implicit"))
         require(isinstance(t["allow_unstable"], bool), f"time.allow_unstable must be true or false, "
                 f"got {t['allow_unstable']!r}")
@@ -223,7 +264,8 @@ class Problem:
             require(isinstance(pts, list) and len(pts) >= 2, f"{key}.points must be a list of >= 2 [x, y] points (m)")
             for j, p in enumerate(pts):
                 _vector(f"{key}.points[{j}]", p)
-            require(all(a != b for a, b in zip(pts, pts[1:])), f"{key}.points must not repeat a point")
+            require(all(math.dist(a, b) > 1e-9 * d["dx"] for a, b in zip(pts, pts[1:])),
+                    f"{key}.points must not repeat a point (consecutive points more than 1e-9 dx apart)")
             crack.setdefault("tracked", True)
             require(isinstance(crack["tracked"], bool), f"{key}.tracked must be true or false")
         n_cracks = len(spec["cracks"])
@@ -231,13 +273,13 @@ class Problem:
         for name, s in spec["sets"].items():
             _check_set(f"sets.{name}", s, n_cracks)
         require(isinstance(spec["loads"], list), f"loads must be a list of tables, got {spec['loads']!r}")
-        spec["loads"] = [_check_load(f"loads[{k}]", load, spec["sets"], n_cracks) for k, load in enumerate(spec["loads"])]
-        require(isinstance(spec["no_fail"], list) and all(n in spec["sets"] for n in spec["no_fail"]),
+        spec["loads"] = [_check_load(f"loads[{k}]", load, spec["sets"], n_cracks, m["dtype"])
+                         for k, load in enumerate(spec["loads"])]
+        require(isinstance(spec["no_fail"], list)
+                and all(isinstance(n, str) and n in spec["sets"] for n in spec["no_fail"]),
                 f"no_fail must be a list of point-set names of [sets] ({', '.join(spec['sets']) or 'none'}), "
                 f"got {spec['no_fail']!r}")
-        m = spec["model"]
         require_choice("model.kind", m["kind"], MODEL_KINDS)
-        require_choice("model.dtype", m["dtype"], ("float32", "float64"))
         region = m["pd_region"]
         if isinstance(region, str):
             require(region in spec["sets"], f"model.pd_region must name a point set of [sets] or be a shape, "
@@ -250,9 +292,15 @@ class Problem:
             require(not gone, f"model.adaptive.{gone[0] if gone else ''} is gone: the PD nodes are held in slots, "
                     "size them with model.adaptive.pd_capacity (PD nodes)")
             _keys("model.adaptive", m["adaptive"], tuple(f.name for f in dataclasses.fields(AdaptiveOptions)))
-            AdaptiveOptions(**m["adaptive"])  # ValueError naming a bad option
+            for key in ("margin", "wake", "tube"):
+                if m["adaptive"].get(key) is not None:
+                    _number(f"model.adaptive.{key}", m["adaptive"][key], positive=True)
+            try:
+                AdaptiveOptions(**m["adaptive"])
+            except ValueError as err:  # its messages start with the option's name
+                raise ValueError(f"model.adaptive.{err}") from None
         require(isinstance(spec["references"], dict), "references must be a table")
-        json.dumps(spec)  # JSON-ready, or a TypeError naming the culprit
+        _require_plain("", spec)
         return cls(spec)
 
     @staticmethod
