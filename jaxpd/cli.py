@@ -340,7 +340,10 @@ def _problem_simulation(args, path: str):
     problem = read_problem(path)
     if (args.dtype or problem.spec["model"]["dtype"]) == "float64":
         jax.config.update("jax_enable_x64", True)
-    return discretise(problem, model=args.model, dtype=args.dtype)
+    try:
+        return discretise(problem, model=args.model, dtype=args.dtype)
+    except ValueError as err:  # laid out on its lattice, the file's problem does not hold
+        raise ValueError(f"problem file {path}: {err}") from None
 
 
 def _run(args) -> int:

@@ -251,8 +251,9 @@ class Problem:
         require(d["horizon"] >= d["dx"], f"discretisation.horizon must be >= dx = {d['dx']} m, got {d['horizon']}")
         require_choice("discretisation.partial_volume", d["partial_volume"], ("full", "linear", "exact"))
         t = spec["time"]
-        for key in ("dt", "t_end", "dump_interval"):
-            _amount(f"time.{key}", t[key], m["dtype"], "s")
+        _amount("time.dt", t["dt"], m["dtype"], "s")  # the step is a device number; the others stay on the host
+        for key in ("t_end", "dump_interval"):
+            _number(f"time.{key}", t[key], positive=True)
         require_choice("time.scheme", t["scheme"], ("explicit", "implicit"))
         require(isinstance(t["allow_unstable"], bool), f"time.allow_unstable must be true or false, "
                 f"got {t['allow_unstable']!r}")
