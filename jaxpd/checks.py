@@ -3,6 +3,7 @@ value that jaxpd adjusts (rounded to whole steps, clamped) gives a :class:`Jaxpd
 
 from __future__ import annotations
 
+import numbers
 import os
 import warnings
 
@@ -43,13 +44,23 @@ def _concrete(name: str, value, requirement: str):
     return arr
 
 
+def _given(value, arr: np.ndarray, good: np.ndarray) -> str:
+    """``value`` as a message shows it: itself, or for an array of more than a few entries its
+    shape and how many entries fail (``good`` is False there)."""
+    if arr.size <= 6:
+        return str(value)
+    bad = int(arr.size - np.count_nonzero(good))
+    return f"an array of shape {arr.shape} with {bad} {'entry that is' if bad == 1 else 'entries that are'} not"
+
+
 def require_positive(name: str, value, unit: str = "") -> None:
     """``value > 0`` (elementwise) and finite."""
     suffix = f" {unit}" if unit else ""
     arr = _concrete(name, value, f"a number > 0{suffix}")
     if arr is None:
         return
-    require(bool(np.all(np.isfinite(arr)) and np.all(arr > 0)), f"{name} must be > 0{suffix}, got {value}")
+    good = np.isfinite(arr) & (arr > 0)
+    require(bool(np.all(good)), f"{name} must be > 0{suffix}, got {_given(value, arr, good)}")
 
 
 def require_finite(name: str, value, unit: str = "") -> None:
@@ -58,7 +69,8 @@ def require_finite(name: str, value, unit: str = "") -> None:
     arr = _concrete(name, value, requirement)
     if arr is None:
         return
-    require(bool(np.all(np.isfinite(arr))), f"{name} must be {requirement}, got {value}")
+    good = np.isfinite(arr)
+    require(bool(np.all(good)), f"{name} must be {requirement}, got {_given(value, arr, good)}")
 
 
 def require_range(name: str, value, low: float, high: float) -> None:
@@ -66,10 +78,8 @@ def require_range(name: str, value, low: float, high: float) -> None:
     arr = _concrete(name, value, f"a number in ({low}, {high})")
     if arr is None:
         return
-    require(
-        bool(np.all(np.isfinite(arr)) and np.all(arr > low) and np.all(arr < high)),
-        f"{name} must be in ({low}, {high}), got {value}",
-    )
+    good = np.isfinite(arr) & (arr > low) & (arr < high)
+    require(bool(np.all(good)), f"{name} must be in ({low}, {high}), got {_given(value, arr, good)}")
 
 
 def require_flag(name: str, value) -> None:
@@ -80,6 +90,12 @@ def require_flag(name: str, value) -> None:
 def require_choice(name: str, value, choices) -> None:
     """``value`` is one of ``choices``."""
     require(value in choices, f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
+
+
+def require_case(value, cases) -> None:
+    """``value`` is one of the integer paper ``cases`` (not a bool or a float equal to one)."""
+    require(isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_)) and value in cases,
+            f"case must be one of {', '.join(map(str, cases))} (an integer), got {value!r}")
 
 
 def require_shape(name: str, value, shape: tuple[int, ...]) -> None:

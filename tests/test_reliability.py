@@ -328,9 +328,18 @@ def test_python_entry_points_name_what_they_were_given():
     for call, words in ((lambda: jaxpd.run("x"), "sim must be a jaxpd Simulation"),
                         (lambda: jaxpd.sweep([sim, 1]), r"sims\[1\] must be a jaxpd Simulation"),
                         (lambda: jaxpd.shard(sim, 2.5), "devices must be None"),
-                        (lambda: jaxpd.build_model(sim.lattice, "duran50", 4e-3), "material must be a jaxpd Material")):
+                        (lambda: jaxpd.build_model(sim.lattice, "duran50", 4e-3), "material must be a jaxpd Material"),
+                        (lambda: jaxpd.discretise("plate.toml"), "problem must be a jaxpd Problem"),
+                        (lambda: jaxpd.branching(case=True), "case must be one of 1, 2, 3 .an integer., got True"),
+                        (lambda: jaxpd.branching(case=2.0), "got 2.0"),
+                        (lambda: jaxpd.branching(load=[1, 2]), r"load must be one number \(Pa\), got \[1, 2\]")):
         with pytest.raises(ValueError, match=words):
             call()
+    load = np.zeros((2,) + sim.lattice.shape)
+    load[1, 3, 4] = np.nan
+    with pytest.raises(ValueError, match=r"load must be a finite number \(N\), got an array of shape \(2, 40, 100\) "
+                       "with 1 entry that is not$"):
+        jaxpd.build_model(sim.lattice, jaxpd.duran50(), 4e-3, load=load)
 
 
 @pytest.mark.parametrize("args, words", [

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from jaxpd.cases.references import references
-from jaxpd.checks import require, require_choice, require_finite, require_positive
+from jaxpd.checks import require, require_case, require_choice, require_finite, require_positive
 from jaxpd.geometry import Lattice, Segment
 from jaxpd.materials import PRESETS, Material
 from jaxpd.problem import Problem, discretise
@@ -111,8 +111,9 @@ def _plate(default_material, name, options, *, case, dx, horizon, load, t_end, d
     traction acts on the outermost node row, which would tear off first without it).
 
     ``options``: the public case function's own keyword arguments (for its references)."""
-    require_choice("case", case, tuple(HORIZONS))
+    require_case(case, tuple(HORIZONS))
     check_times(dt, t_end, dump_interval)
+    require(np.ndim(load) == 0, f"load must be one number (Pa), got {load!r}")
     require_finite("load", load, "Pa")
     require_choice("dtype", dtype, ("float32", "float64"))
     require_in_dtype("load", float(load), dtype, "Pa")
@@ -193,7 +194,7 @@ def kalthoff_winkler(case: int = 1, *, dx=0.5e-3, horizon=2e-3, load=16.5, t_end
     :func:`branching`.
     """
     options = dict(locals())
-    require_choice("case", case, (1,))
+    require_case(case, (1,))
     check_times(dt, t_end, dump_interval)
     material, material_name = _material("maraging_steel", material, G_c)
     _require_impact_speed(load, material)

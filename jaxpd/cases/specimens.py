@@ -8,7 +8,7 @@ import math
 
 from jaxpd.cases.plates import _lattice, _material, _material_spec, _time
 from jaxpd.cases.references import references
-from jaxpd.checks import require, require_choice, require_finite, require_range
+from jaxpd.checks import require, require_case, require_choice, require_finite, require_range
 from jaxpd.geometry import Segment
 from jaxpd.problem import Problem, discretise
 from jaxpd.run import Simulation
@@ -76,7 +76,7 @@ def crack_face_pressure(case: int = 1, *, load=12e6, t_end=46e-6, dt=25e-9, dump
     """
     from jaxpd.cases.plates import HORIZONS, PLATE_INTERFACE_X, _model
 
-    require_choice("case", case, tuple(HORIZONS))
+    require_case(case, tuple(HORIZONS))
     _start(dt, t_end, dump_interval, load, model, scheme)
     horizon = HORIZONS[case] if horizon is None else horizon
     dx = horizon / 4 if dx is None else dx

@@ -88,6 +88,8 @@ def discretise(problem: Problem, model: str | None = None, pd_region=None, *, dt
     The output configuration holds the whole problem (``config["problem"]``), so the run can be
     rebuilt from its file (:func:`jaxpd.problem.simulation_of`).
     """
+    require(isinstance(problem, Problem), f"problem must be a jaxpd Problem (jaxpd.read_problem(path) reads a "
+            f"file, Problem.from_dict a table), got {problem!r} ({type(problem).__name__})")
     overrides = {k: v for k, v in (("kind", model), ("pd_region", pd_region), ("dtype", dtype)) if v is not None}
     if overrides:
         problem = problem.replace(model=overrides)
