@@ -171,6 +171,9 @@ def test_a_case_load_beyond_float32_is_refused_before_the_build():
     with pytest.raises(ValueError, match=re.escape("load must lie in the range of float32 (magnitude at most 3.4e+38 "
                                                    "Pa), got 1e+300")):
         jaxpd.branching(load=1e300)
+    for specimen in (jaxpd.hole_plate, jaxpd.crack_face_pressure, jaxpd.inclined_crack):  # named as the case's option
+        with pytest.raises(ValueError, match=re.escape("load must lie in the range of float32")):
+            specimen(load=1e300)
 
 
 def test_cli_refuses_a_bad_problem_file_in_one_line(tmp_path, capsys):

@@ -104,6 +104,14 @@ def _references(case: str, material: Material, options: dict) -> dict:
     return references(case, material, paper_configuration=paper)
 
 
+def require_load(load, dtype, unit: str = "Pa") -> None:
+    """A case's ``load`` is one finite number (``unit``) that the run's ``dtype`` holds."""
+    require(np.ndim(load) == 0, f"load must be one number ({unit}), got {load!r}")
+    require_finite("load", load, unit)
+    require_choice("dtype", dtype, ("float32", "float64"))
+    require_in_dtype("load", float(load), dtype, unit)
+
+
 def _plate(default_material, name, options, *, case, dx, horizon, load, t_end, dt, dump_interval, dtype, model,
            partial_volume, allow_unstable, scheme, G_c, s_c, material, notch_length=50e-3):
     """The Ha–Bobaru plate: 100 × 40 × 1 mm, notch (0, 20)–(50, 20) mm, traction on top and bottom,
@@ -113,10 +121,7 @@ def _plate(default_material, name, options, *, case, dx, horizon, load, t_end, d
     ``options``: the public case function's own keyword arguments (for its references)."""
     require_case(case, tuple(HORIZONS))
     check_times(dt, t_end, dump_interval)
-    require(np.ndim(load) == 0, f"load must be one number (Pa), got {load!r}")
-    require_finite("load", load, "Pa")
-    require_choice("dtype", dtype, ("float32", "float64"))
-    require_in_dtype("load", float(load), dtype, "Pa")
+    require_load(load, dtype)
     material, material_name = _material(default_material, material, G_c)
     horizon = HORIZONS[case] if horizon is None else horizon
     require_positive("horizon", horizon, "m")

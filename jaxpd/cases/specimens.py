@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import math
 
-from jaxpd.cases.plates import _lattice, _material, _material_spec, _time
+from jaxpd.cases.plates import _lattice, _material, _material_spec, _time, require_load
 from jaxpd.cases.references import references
-from jaxpd.checks import require, require_case, require_choice, require_finite, require_range
+from jaxpd.checks import require, require_case, require_choice, require_range
 from jaxpd.geometry import Segment
 from jaxpd.problem import Problem, discretise
 from jaxpd.run import Simulation
@@ -17,9 +17,9 @@ from jaxpd.run.simulation import check_times
 MODELS = ("pd", "coupled", "adaptive")
 
 
-def _start(dt, t_end, dump_interval, load, model, scheme):
+def _start(dt, t_end, dump_interval, load, dtype, model, scheme):
     check_times(dt, t_end, dump_interval)
-    require_finite("load", load, "Pa")
+    require_load(load, dtype)
     require_choice("model", model, MODELS)
     require_choice("scheme", scheme, ("explicit", "implicit"))
 
@@ -44,7 +44,7 @@ def hole_plate(*, dx=1e-3, horizon=4e-3, load=12e6, size=80e-3, hole_radius=10e-
     the cracks start and run towards the sides. ``model="coupled"``: PD in a ``pd_box`` (width,
     height, m) centred on the hole, XFE around it.
     """
-    _start(dt, t_end, dump_interval, load, model, scheme)
+    _start(dt, t_end, dump_interval, load, dtype, model, scheme)
     require_range("hole_radius", hole_radius, 0.0, size / 2 - 2 * horizon)
     mat, name = _material("duran50", material, G_c)
     lattice = _lattice(size, size, dx, horizon, mat.thickness)
@@ -77,7 +77,7 @@ def crack_face_pressure(case: int = 1, *, load=12e6, t_end=46e-6, dt=25e-9, dump
     from jaxpd.cases.plates import HORIZONS, PLATE_INTERFACE_X, _model
 
     require_case(case, tuple(HORIZONS))
-    _start(dt, t_end, dump_interval, load, model, scheme)
+    _start(dt, t_end, dump_interval, load, dtype, model, scheme)
     horizon = HORIZONS[case] if horizon is None else horizon
     dx = horizon / 4 if dx is None else dx
     mat, name = _material("duran50", material, G_c)
@@ -109,7 +109,7 @@ def inclined_crack(*, angle_deg=45.0, crack_length=20e-3, size=60e-3, dx=0.5e-3,
     geometry is :func:`~jaxpd.xfem.plate_stress_intensity` + :func:`~jaxpd.xfem.mts_kink_angle`.
     ``model="coupled"``: PD in a box of 4δ around the crack's tip and the growth ahead of it.
     """
-    _start(dt, t_end, dump_interval, load, model, scheme)
+    _start(dt, t_end, dump_interval, load, dtype, model, scheme)
     require(30.0 <= angle_deg <= 60.0, f"angle_deg must be in [30, 60] degrees, got {angle_deg!r}")
     require_range("crack_length", crack_length, 4 * horizon, 0.6 * size)
     mat, name = _material("duran50", material, G_c)
