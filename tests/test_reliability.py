@@ -210,6 +210,7 @@ def test_bad_output_paths_are_one_line(done, tmp_path, capsys):
     (["--dx", "1e-6"], "GB of memory, more than the"),
     (["--checkpoint-every", "99999999999999999999"], "--checkpoint-every must be an integer in [0, 2147483647]"),
     (["--horizon", "-1"], "horizon must be > 0 m, got -1"),
+    (["--dx", "1e-160", "--horizon", "4e-160"], "(1e317 nodes, about 1e319 bond slots) need about"),
 ])
 def test_refused_before_any_file_is_written(args, words, tmp_path, capsys):
     _refused(capsys, [*RUN, *args, "--out", tmp_path / "x.h5"], words)

@@ -22,13 +22,20 @@ def memory_estimate(lattice: Lattice, horizon: float) -> float:
     Bond slots: the ≈ π m²/2 offsets of half a family (m = δ/Δx) on the lattice padded by m nodes.
     """
     m = math.ceil(horizon / lattice.dx)
-    slots = 0.5 * math.pi * (horizon / lattice.dx) ** 2 * (lattice.nx + 2 * m) * (lattice.ny + 2 * m)
-    return BASE_BYTES + slots * BYTES_PER_BOND_SLOT + lattice.n_nodes * BYTES_PER_NODE
+    nx, ny = float(min(lattice.nx, 10**150)), float(min(lattice.ny, 10**150))  # inf-free floats for any lattice
+    slots = 0.5 * math.pi * (horizon / lattice.dx) ** 2 * (nx + 2 * m) * (ny + 2 * m)
+    return BASE_BYTES + slots * BYTES_PER_BOND_SLOT + nx * ny * BYTES_PER_NODE
 
 
 def require_fits(lattice: Lattice, horizon: float) -> None:
     """ValueError with the estimate when a run on ``lattice`` cannot fit in the available memory."""
-    m = horizon / lattice.dx
+    per_node, n = math.pi * (horizon / lattice.dx) ** 2, lattice.n_nodes
+    slots = round(per_node * n) if n < 10**15 else int(per_node) * n  # a float product would overflow
     require_memory(memory_estimate(lattice, horizon),
-                   f"dx = {lattice.dx:g} m and horizon = {horizon:g} m ({lattice.n_nodes:,} nodes, about "
-                   f"{math.pi * m * m * lattice.n_nodes:,.0f} bond slots)", "use a larger dx or a smaller horizon")
+                   f"dx = {lattice.dx:g} m and horizon = {horizon:g} m ({_count(lattice.n_nodes)} nodes, about "
+                   f"{_count(slots)} bond slots)", "use a larger dx or a smaller horizon")
+
+
+def _count(n: int) -> str:
+    """A count with thousands separators, or its power of ten when it is astronomically large."""
+    return f"{n:,}" if n < 10**15 else f"1e{len(str(n)) - 1}"
