@@ -291,11 +291,13 @@ def _flag(key: str) -> str:
 
 def _resume_conflicts(args) -> list[str]:
     """The options of ``jaxpd run`` given besides ``--resume`` that it cannot honour."""
-    return [_flag(k) for k in _given(args, "--resume", args.resume) if k not in ("quiet", "json") + DEVICE_OPTIONS]
+    return [_flag(k) for k in _given(args, "--resume", args.resume) if k not in ("quiet", "json") + ANY_RUN]
 
 
 #: The ``jaxpd run`` options of where a run runs (they go with any case, file or --resume).
 DEVICE_OPTIONS = ("devices", "coordinator", "num_processes", "process_id")
+#: What goes with any run: where it runs, and the command's own ``--no-compile-cache``.
+ANY_RUN = DEVICE_OPTIONS + ("no_compile_cache",)
 #: The ``jaxpd run`` options that are options of a built-in case function.
 CASE_OPTIONS = ("case", "dtype", "partial_volume", "allow_unstable", "scheme", "model", "dx", "horizon", "load",
                 "t_end", "dt", "dump_interval")
@@ -307,7 +309,7 @@ def _is_problem_file(name: str) -> bool:
 
 def _file_conflicts(args) -> list[str]:
     """The case options given with a problem file (which holds them itself)."""
-    keep = ("quiet", "json", "out", "overwrite", "save_fields", "checkpoint_every", "model", "dtype") + DEVICE_OPTIONS
+    keep = ("quiet", "json", "out", "overwrite", "save_fields", "checkpoint_every", "model", "dtype") + ANY_RUN
     return [_flag(k) for k in _given(args, args.name) if k not in keep]
 
 

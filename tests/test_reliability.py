@@ -305,6 +305,9 @@ def test_a_problem_file_is_never_replaced_by_its_run(tmp_path, capsys):
     _refused(capsys, ["run", "branching", "--write-problem", tmp_path / "b.toml", "--out", tmp_path / "b.h5"],
              "--write-problem writes the case and stops: drop --out")
     assert _contents(problem) == before and sorted(tmp_path.iterdir()) == [problem]
+    out = tmp_path / "plate.h5"  # the command's own option goes with a problem file and with --resume
+    assert _cli(capsys, "--no-compile-cache", "run", problem, "--quiet", "--out", out)[0] == 0
+    _refused(capsys, ["--no-compile-cache", "run", "--resume", out], "holds a finished run")
 
 
 def test_flags_must_be_booleans_and_images_are_not_replaced_silently(done, tmp_path):

@@ -30,8 +30,8 @@ Layout::
                          BiCGSTAB iterations summed, steps counted, largest)
     /checkpoint/current  () int8: the slot holding the latest complete checkpoint
 
-Dumped fields are chunked in rows of at most 1 MB (:data:`CHUNK_BYTES`) and gzip-compressed
-(:data:`COMPRESSION`); the checkpoint is stored plain.
+Dumped grid fields are chunked in rows of at most 1 MB (:data:`CHUNK_BYTES`), ``bond_intact`` in
+chunks of at most 8 Mi flags, all gzip-compressed (:data:`COMPRESSION`); the checkpoint is stored plain.
 
 Crash safety. Every dump and every checkpoint is followed by a flush, so a killed run leaves a
 file that ends at its last flush. A checkpoint never allocates: both slots are created (with

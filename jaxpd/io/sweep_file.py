@@ -4,7 +4,8 @@ Layout::
 
     /                      attrs: format="jaxpd-sweep", version, study (JSON: what was swept),
                            table (JSON: one row per member, written at the end)
-    /members/000, /001, …  one run each, laid out as a single-run file's root (see :mod:`jaxpd.io`),
+    /members/000, /001, …  one run each, laid out as a single-run file's root (see :mod:`jaxpd.io.hdf5`;
+                           no /checkpoint: sweeps do not checkpoint),
                            attrs also: label, status ("running", then "ok" or "failed"; "interrupted"
                            when the sweep stopped before it ended), summary
 
