@@ -70,7 +70,7 @@ def step_outcome(model: AbstractModel, u, v) -> RESULTS:
     it, while an unstable one passes it within a few steps, long before its numbers overflow.
 
     A healthy step is told by one fused test, |v| < c and |u| < ∞ everywhere (both false for
-    NaN), and only a failed one is told apart (a ``lax.cond``): 6–14 % off a step of the coupled
+    NaN), and only a failed one is told apart (a ``lax.cond``): 5–11 % off a step of the coupled
     and adaptive models on the CPU against ``isfinite`` and a max per leaf (docs/performance.md).
     """
     limit = jnp.sqrt(model.material.E / model.material.rho)
