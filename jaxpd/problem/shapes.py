@@ -96,7 +96,7 @@ def _in_polygon(vertices: np.ndarray, x: np.ndarray, y: np.ndarray, tol: float) 
     for (xa, ya), (xb, yb) in zip(vertices, np.roll(vertices, -1, axis=0)):
         crosses = (ya > y) != (yb > y)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # far vertices give inf
-            x_cross = xa + (y - ya) / (yb - ya) * (xb - xa)
+            x_cross = xa + (y - ya) * (xb - xa) / (yb - ya)
             inside ^= crosses & (x < x_cross)
             length2 = (xb - xa) ** 2 + (yb - ya) ** 2
             t = np.clip(((x - xa) * (xb - xa) + (y - ya) * (yb - ya)) / length2, 0.0, 1.0)
