@@ -220,11 +220,8 @@ def _several_processes(args) -> tuple[bool, int]:
     """``(several, count)``: whether the command runs as cooperating processes, and how many."""
     from jaxpd.run.devices import PROCESS_ENV, process_options
 
-    given = [getattr(args, key) for key in PROCESS_ENV]
-    several = any(v is not None for v in given) or any(os.environ.get(v) for v in PROCESS_ENV.values())
-    if not several:
-        return False, 1
-    return True, process_options(**{key: getattr(args, key) for key in PROCESS_ENV})["num_processes"] or 1
+    given = process_options(**{key: getattr(args, key) for key in PROCESS_ENV})  # the environment's included
+    return any(v is not None for v in given.values()), given["num_processes"] or 1
 
 
 def _start_devices(args, devices_per_process: int | None = None) -> int:

@@ -83,8 +83,10 @@ class AdaptiveOptions:
 
     def __post_init__(self):
         for name in ("margin", "wake", "tube"):
-            if getattr(self, name) is not None:
-                require_positive(name, getattr(self, name), "m")
+            value = getattr(self, name)
+            if value is not None:
+                require(np.ndim(value) == 0, f"{name} must be a number > 0, got {value!r}")
+                require_positive(name, value, "m")
         for name in ("pd_capacity", "switch_every", "element_capacity"):
             value = getattr(self, name)
             require(value is None or (isinstance(value, int) and value >= 1),

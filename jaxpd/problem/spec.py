@@ -293,9 +293,6 @@ class Problem:
             require(not gone, f"model.adaptive.{gone[0] if gone else ''} is gone: the PD nodes are held in slots, "
                     "size them with model.adaptive.pd_capacity (PD nodes)")
             _keys("model.adaptive", m["adaptive"], tuple(f.name for f in dataclasses.fields(AdaptiveOptions)))
-            for key in ("margin", "wake", "tube"):
-                if m["adaptive"].get(key) is not None:
-                    _number(f"model.adaptive.{key}", m["adaptive"][key], positive=True)
             try:
                 AdaptiveOptions(**m["adaptive"])
             except ValueError as err:  # its messages start with the option's name
