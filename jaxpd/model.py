@@ -61,8 +61,8 @@ class AbstractModel(eqx.Module):
 
     - :meth:`internal_force`: the restoring force −K d (N) with bonds broken first, and the new history.
     - :meth:`stiffness`: K d (N), the linear action with the bond state held fixed.
-    - :meth:`damage`, :meth:`n_broken`, :meth:`grid_displacement` (also of velocities: it is
-      linear), :meth:`overflow`; :meth:`pd_window` gives the bonds to list them (:mod:`jaxpd.pd.table`).
+    - :meth:`damage`, :meth:`n_broken`, :meth:`elastic_energy`, :meth:`grid_displacement` (also
+      of velocities: it is linear), :meth:`overflow`; :meth:`pd_window` gives the bonds to list them (:mod:`jaxpd.pd.table`).
     - :meth:`with_parameters`: the same model at another E, s_c, G_c or load scale;
       :meth:`parameters` reads them; :meth:`with_breaking_rule` swaps the bond-breaking rule.
 
@@ -121,6 +121,11 @@ class AbstractModel(eqx.Module):
     @abc.abstractmethod
     def n_broken(self, history) -> jnp.ndarray:
         """Number of broken bonds (pre-crack included), a scalar."""
+
+    def elastic_energy(self, dofs, history) -> jnp.ndarray:
+        """Elastic energy (J) at ``dofs`` with the bond state of ``history``: a function of the
+        strains alone (rigid translations leave it unchanged); ½ dᵀK d where K is symmetric."""
+        raise ValueError(f"{type(self).__name__} does not define elastic_energy")
 
     @abc.abstractmethod
     def grid_displacement(self, dofs) -> jnp.ndarray:

@@ -54,6 +54,11 @@ def test_paper_region_gives_the_coupled_model(x64):
     pd = x >= 46e-3  # XFE nodes keep their damage in the adaptive model (0 in the coupled one)
     np.testing.assert_array_equal(np.asarray(coupled.model.damage(coupled.state.bonds))[pd],
                                   np.asarray(model.damage(history))[pd])
+    energy = float(coupled.model.elastic_energy(coupled.model.grid_dofs(jnp.asarray(u)), coupled.state.bonds))
+    np.testing.assert_allclose(float(model.elastic_energy(model.grid_dofs(jnp.asarray(u)), history)), energy,
+                               rtol=1e-12)
+    moved = model.grid_dofs(jnp.asarray(u + 1e-4))  # a rigid translation changes no strain
+    np.testing.assert_allclose(float(model.elastic_energy(moved, history)), energy, rtol=1e-9)
 
 
 @pytest.mark.parametrize("ratio, partial_volume", [(4, "full"), (4, "linear"), (6, "exact")])
@@ -446,12 +451,13 @@ def test_switching_run_keeps_one_program_and_never_restores_a_bond(tmp_path):
 @pytest.mark.slow
 def test_switches_without_fracture_reflect_little(x64):
     """A pulse crossing a PD disc that grows and shrinks: the reflected amplitude stays below 3 %,
-    and the energy jump at a switch shrinks as the pulse gets smoother (it is the PD/XFE
-    discretisation gap, not the transfer)."""
+    and the energy jump at a switch shrinks as the pulse gets smoother (it is the gap between the
+    PD and XFE energies of the same field, not the transfer): below 1e-3 for a pulse of half-width
+    24δ (docs/adaptive.md), not for one of 3δ."""
     sharp = switch_consistency(width=6e-3, length=80e-3, height=40e-3, radius=10e-3)
-    smooth = switch_consistency(width=12e-3, length=120e-3, height=40e-3, radius=10e-3)
+    smooth = switch_consistency(width=48e-3, length=480e-3, height=40e-3, radius=10e-3)
     assert sharp["reflection"] < 0.03 and smooth["reflection"] < 0.03
-    assert smooth["max_energy_jump"] < 0.6 * sharp["max_energy_jump"]
+    assert smooth["max_energy_jump"] < 1e-3 < sharp["max_energy_jump"]
 
 
 @pytest.mark.slow

@@ -49,6 +49,49 @@ def test_internal_force_is_the_restoring_force(x64, kind):
     assert energy > 0  # K is positive definite on a free, loaded plate: the force restores
 
 
+def _quadratic(model, d, history) -> float:
+    """½ dᵀK d (J) with K the stiffness action."""
+    return 0.5 * sum(float(jnp.vdot(x, y)) for x, y in zip(jax.tree.leaves(d), jax.tree.leaves(model.stiffness(d, history))))
+
+
+@pytest.mark.parametrize("kind", ["pd", "xfem", "coupled"])
+def test_elastic_energy_depends_on_the_strains_alone(x64, kind):
+    """elastic_energy is positive and unchanged by a rigid translation of the plate, and it is
+    ½ dᵀK d where K is symmetric (pure PD, pure XFEM). The coupled K is not symmetric, so its
+    ½ dᵀK d moves under the same translation (by the translation times the net internal force):
+    the coupled energy splits each bond and element between its ends instead."""
+    _, model, history = _plate(kind)
+    d = _random_dofs(model, scale=1e-9)
+    shift = model.grid_dofs(jnp.full((2,) + model.region().shape, 1e-6))
+    moved = jax.tree.map(jnp.add, d, shift)
+    energy = float(model.elastic_energy(d, history))
+    assert energy > 0
+    np.testing.assert_allclose(float(model.elastic_energy(moved, history)), energy, rtol=1e-9)
+    if kind == "coupled":
+        assert abs(_quadratic(model, moved, history) - _quadratic(model, d, history)) > 1e-3 * energy
+    else:
+        np.testing.assert_allclose(_quadratic(model, d, history), energy, rtol=1e-12)
+
+
+def test_pd_energy_shares_add_up(x64):
+    """PDForce.energy's ``nodes``: all nodes give the whole energy bit for bit, and the shares
+    of a set of nodes and of the rest add up to it (each bond split evenly between its ends)."""
+    _, model, history = _plate("pd")
+    u = _random_dofs(model, scale=1e-7)
+    whole = model.pd.energy(u, history)
+    mask = jnp.asarray(np.random.default_rng(3).random(u.shape[1:]) < 0.4, u.dtype)
+    assert float(model.pd.energy(u, history, nodes=jnp.ones_like(mask))) == float(whole)
+    part, rest = (float(model.pd.energy(u, history, nodes=m)) for m in (mask, 1 - mask))
+    assert 0 < part < float(whole)
+    np.testing.assert_allclose(part + rest, float(whole), rtol=1e-13)
+
+
+def test_a_model_without_an_energy_says_so():
+    """The contract's default for a model that defines no energy is a one-line error naming it."""
+    with pytest.raises(ValueError, match="^object does not define elastic_energy$"):
+        jaxpd.AbstractModel.elastic_energy(object(), None, None)
+
+
 @pytest.mark.parametrize("kind, rule", [("pd", None), ("pd", jaxpd.SigmoidBreaking()), ("xfem", None),
                                         ("coupled", None), ("coupled", jaxpd.SigmoidBreaking())])
 def test_a_plate_at_rest_has_no_force_and_starts_like_the_force_path(x64, kind, rule):

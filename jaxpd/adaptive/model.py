@@ -32,7 +32,7 @@ from jaxpd.pd.bonds import BondFamily
 from jaxpd.pd.breaking import BreakingRule, HardBreaking
 from jaxpd.pd.force import PDForce
 from jaxpd.schedule import Schedule
-from jaxpd.xfem.enrichment import Enrichment, stiffness_action
+from jaxpd.xfem.enrichment import Enrichment, stiffness_action, xfe_energy
 from jaxpd.xfem.model import AbstractLumpedModel, cut_elements
 
 _read_slots = jax.jit(SlotHistory.of)  # one program (eagerly, each of its operations compiles apart)
@@ -111,6 +111,13 @@ class AdaptiveModel(AbstractLumpedModel):
         f_pd, _ = self._pd(dofs[0], history, update=False)
         k_u, k_a = self._xfe(dofs)
         return k_u - f_pd, k_a
+
+    def elastic_energy(self, dofs, history) -> jnp.ndarray:
+        """Elastic energy (J): the PD nodes' share of the bond energies plus the XFE nodes' share of
+        the element energies, as :meth:`~jaxpd.coupling.CoupledModel.elastic_energy`."""
+        pd = (self.kinds == REGIONS["pd"]) | (self.kinds == REGIONS["coupling_pd"])
+        bonds = self._full_force().energy(dofs[0], self.bond_history(history), nodes=pd.astype(self.dtype))
+        return bonds + xfe_energy(dofs[0], dofs[1], self.element_stiffness, self.enrichment, self.xfe_rows)
 
     def damage(self, history) -> jnp.ndarray:
         """Damage φ ``(ny, nx)`` over the whole family: PD nodes and every node that once was PD."""

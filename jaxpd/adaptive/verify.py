@@ -4,7 +4,10 @@
 few steps (:meth:`~jaxpd.adaptive.AdaptiveDivision.move`, the transfer of a real switch), and
 measures how consistent a switch is (docs/adaptive.md):
 
-* the jump of the total energy E = ½ uᵀK u + ½ vᵀM v at each switch, relative to E just before;
+* the jump of the total energy E = W(u) + ½ vᵀM v at each switch, relative to E just before, with W
+  the model's elastic energy (:meth:`~jaxpd.adaptive.AdaptiveModel.elastic_energy`: the PD nodes'
+  share of the bond energies plus the XFE nodes' share of the element energies). ½ uᵀK u is not
+  used: the coupled K is not symmetric, so it changes under a rigid translation of the plate;
 * the reflected amplitude: behind the pulse, the largest gap |u_x − u_x,ref| between the switching
   run and the same model without PD (pure XFE, no switch), relative to the pulse amplitude.
 """
@@ -26,11 +29,9 @@ from jaxpd.solve.adjoint import DirectAdjoint
 
 @jax.jit
 def _energy(model, state) -> jnp.ndarray:
-    """½ uᵀK u + ½ vᵀM v (J) of ``state`` on ``model``."""
-    ku = model.stiffness(state.u, state.bonds)
-    elastic = sum(jnp.sum(u * k) for u, k in zip(jax.tree.leaves(state.u), jax.tree.leaves(ku)))
+    """W(u) + ½ vᵀM v (J) of ``state`` on ``model`` (module docstring)."""
     kinetic = sum(jnp.sum(m * v * v) for m, v in zip(jax.tree.leaves(model.mass), jax.tree.leaves(state.v)))
-    return 0.5 * (elastic + kinetic)
+    return model.elastic_energy(state.u, state.bonds) + 0.5 * kinetic
 
 
 def switch_consistency(*, dx: float = 0.5e-3, horizon: float = 2e-3, length: float = 80e-3,

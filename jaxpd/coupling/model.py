@@ -38,7 +38,7 @@ from jaxpd.schedule import Schedule
 from jaxpd.xfem.cut import classify
 from jaxpd.xfem.element import q4_stiffness
 from jaxpd.xfem.enrichment import Enrichment, build_enrichment
-from jaxpd.xfem.enrichment import stiffness_action as xfe_stiffness
+from jaxpd.xfem.enrichment import stiffness_action as xfe_stiffness, xfe_energy
 from jaxpd.xfem.mass import lumped_mass
 from jaxpd.xfem.model import AbstractLumpedModel, cut_elements
 from jaxpd.xfem.slabs import SlabbedXFE, slab_xfe
@@ -142,6 +142,16 @@ class CoupledModel(AbstractLumpedModel):
     def stiffness(self, dofs, history):
         """K d (N) with the bond state of ``history`` held fixed."""
         return self._combine(-self.pd.frozen(self._pd_input(dofs[1]), history), dofs)
+
+    def elastic_energy(self, dofs, history) -> jnp.ndarray:
+        """Elastic energy (J): the PD nodes' share of the window's bond energies plus the XFE
+        nodes' share of the element energies (each bond's energy split evenly between its ends,
+        each element's between its corners; :func:`~jaxpd.xfem.enrichment.xfe_energy`). The
+        coupled K is not symmetric, so ½ dᵀK d would change under a rigid translation; this does
+        not (docs/adaptive.md)."""
+        bonds = self.pd.energy(self._pd_input(dofs[1]), history, nodes=self.pd.rows)
+        window = self._xfe_input(dofs[0], dofs[1])
+        return bonds + xfe_energy(window, dofs[2], self.element_stiffness, self.enrichment, self.xfe_rows)
 
     def damage(self, history) -> jnp.ndarray:
         """Damage φ ``(ny, nx)`` of the PD nodes (0 on XFE nodes)."""

@@ -159,16 +159,20 @@ class BondFamily(eqx.Module):
             field = (np.pad if isinstance(field, np.ndarray) else jnp.pad)(rows, widths, mode="wrap")
         return self.interior(field, -di, -dj)
 
+    def ends(self, field: jnp.ndarray, n: int) -> tuple[jnp.ndarray, jnp.ndarray]:
+        """``(at_k, at_j)``: a field padded by :meth:`pad` ``(C, ny + 4P, nx + 4P)`` at every
+        extended node k and at its offset-``n`` partner j = k + ξ, each ``(C, ny + 2P, nx + 2P)``."""
+        p = self.halo
+        di, dj = self.offsets[n]
+        ne_y, ne_x = field.shape[1] - 2 * p, field.shape[2] - 2 * p
+        return field[:, p : p + ne_y, p : p + ne_x], field[:, p + dj : p + dj + ne_y, p + di : p + di + ne_x]
+
     def stretch(self, u: jnp.ndarray, n: int) -> jnp.ndarray:
         """Linearised stretch s = e·(u_j − u_k)/|ξ| of offset ``n`` at every extended node.
 
         ``u`` is the displacement padded by :meth:`pad`, shape ``(2, ny + 4P, nx + 4P)`` (m).
         """
-        p = self.halo
-        di, dj = self.offsets[n]
-        ne_y, ne_x = u.shape[1] - 2 * p, u.shape[2] - 2 * p
-        uk = u[:, p : p + ne_y, p : p + ne_x]
-        uj = u[:, p + dj : p + dj + ne_y, p + di : p + di + ne_x]
+        uk, uj = self.ends(u, n)
         e = self.unit[n]
         return (e[0] * (uj[0] - uk[0]) + e[1] * (uj[1] - uk[1])) / self.length[n]
 

@@ -83,13 +83,21 @@ class PDForce(eqx.Module):
         force, new_history = b.fold(bond, zero, history if update else None)
         return force * self.rows, (new_history if update else history)
 
-    def energy(self, u: jnp.ndarray, history: jnp.ndarray) -> jnp.ndarray:
-        """Elastic energy ½ Σ_bonds c0 V_k V_j β s² |ξ| (J) of the intact bonds (no breaking)."""
-        return self.padded_energy(self.bonds.pad(u), history)
+    def energy(self, u: jnp.ndarray, history: jnp.ndarray, nodes: jnp.ndarray | None = None) -> jnp.ndarray:
+        """Elastic energy ½ Σ_bonds c0 V_k V_j β s² |ξ| (J) of the intact bonds (no breaking).
 
-    def padded_energy(self, up: jnp.ndarray, history: jnp.ndarray, owned: jnp.ndarray | None = None) -> jnp.ndarray:
+        ``nodes``: optional ``(ny, nx)`` 0/1, the nodes whose share is wanted: each bond's energy
+        is split evenly between its two ends, so a bond with one end in ``nodes`` counts half (the
+        PD side of a coupled plate, docs/adaptive.md)."""
+        up = self.bonds.pad(u)
+        return self.padded_energy(up, history, ends=None if nodes is None else self.bonds.pad(nodes[None]))
+
+    def padded_energy(self, up: jnp.ndarray, history: jnp.ndarray, owned: jnp.ndarray | None = None,
+                      ends: jnp.ndarray | None = None) -> jnp.ndarray:
         """:meth:`energy` from a displacement padded by 2P; ``owned``, an optional 0/1 mask
-        ``(ny+2P, nx+2P)``, keeps the bonds of some owners only (a slab's own columns)."""
+        ``(ny+2P, nx+2P)``, keeps the bonds of some owners only (a slab's own columns); ``ends``, an
+        optional 0/1 mask ``(1, ny+4P, nx+4P)`` padded like ``up``, weighs each bond by the mean of
+        its two ends' values (:meth:`energy`'s ``nodes``)."""
         b = self.bonds
 
         def bond(n, total):
@@ -97,6 +105,9 @@ class PDForce(eqx.Module):
             w = self.rule.weight(history[n], self.s_c, up.dtype)
             if owned is not None:
                 w = w * owned
+            if ends is not None:
+                at_k, at_j = b.ends(ends, n)
+                w = w * (0.5 * (at_k[0] + at_j[0]))
             return total + 0.5 * b.stiffness[n] * b.length[n] * jnp.sum(w * s * s), None
 
         return b.fold(bond, jnp.zeros((), up.dtype))[0]

@@ -213,19 +213,27 @@ def build_enrichment(
     ))
 
 
-def _element_forces(u: jnp.ndarray, a: jnp.ndarray, enrichment: Enrichment):
-    """Per block: corner nodes (n_e, 4) and corner forces (2, n_e, 4); and the enriched-dof forces (capacity, 2)."""
+def _element_products(u: jnp.ndarray, a: jnp.ndarray, enrichment: Enrichment):
+    """Per non-empty block: ``(block, d, f)``, its elements' dofs ``d`` (m) and forces ``f = K_e d``
+    (N), both ``(n_e, W)`` in dof order ``2 s + c``."""
     u_flat = u.reshape(2, -1)
-    f_a = jnp.zeros_like(a)
-    corner_forces = []
     for block in enrichment.blocks:
-        n_e, width = block.rows.shape
+        n_e = block.rows.shape[0]
         if n_e == 0:
             continue
         du = jnp.take(u_flat, block.nodes, axis=1, mode="fill", fill_value=0)  # (2, n_e, 4)
         da = jnp.take(a, block.rows, axis=0, mode="fill", fill_value=0)  # (n_e, M, 2)
         d = jnp.concatenate([jnp.moveaxis(du, 0, -1), da], axis=1).reshape(n_e, -1)
-        f = jnp.einsum("eij,ej->ei", block.stiffness.astype(u.dtype), d).reshape(n_e, 4 + width, 2)
+        yield block, d, jnp.einsum("eij,ej->ei", block.stiffness.astype(u.dtype), d)
+
+
+def _element_forces(u: jnp.ndarray, a: jnp.ndarray, enrichment: Enrichment):
+    """Per block: corner nodes (n_e, 4) and corner forces (2, n_e, 4); and the enriched-dof forces (capacity, 2)."""
+    f_a = jnp.zeros_like(a)
+    corner_forces = []
+    for block, _, f in _element_products(u, a, enrichment):
+        n_e, width = block.rows.shape
+        f = f.reshape(n_e, 4 + width, 2)
         corner_forces.append((block.nodes, jnp.moveaxis(f[:, :4], -1, 0)))
         f_a = f_a + jax.ops.segment_sum(f[:, 4:].reshape(-1, 2), block.rows.ravel(), enrichment.capacity)
     return corner_forces, f_a
@@ -267,3 +275,21 @@ def stiffness_action(u: jnp.ndarray, a: jnp.ndarray, k_e: jnp.ndarray, enrichmen
     corner_forces, f_a = _element_forces(u, a, enrichment)
     grid = _add_to_grid(standard_force(u, k_e, enrichment.standard_mask), corner_forces)
     return _rows(grid, row_active), f_a
+
+
+def xfe_energy(u: jnp.ndarray, a: jnp.ndarray, k_e: jnp.ndarray, enrichment: Enrichment, row_active=None):
+    """Elastic energy (J) of the XFE elements, Σ_e w_e ½ d_eᵀ K_e d_e over the standard stencil
+    elements and the enriched blocks (same arguments as :func:`stiffness_action`).
+
+    ``w_e`` is the fraction of the element's four corners where ``row_active`` ``(ny, nx)`` 0/1
+    holds (1 when None): each element's energy is split evenly between its corners, and the nodes
+    whose standard rows are zeroed (PD nodes, paper Eqs. 32–34) take no share of it. With
+    ``row_active`` None this is ½ dᵀ K d."""
+    rows = jnp.ones(u.shape[1:], u.dtype) if row_active is None else jnp.asarray(row_active).astype(u.dtype)
+    weights = ((rows[:-1, :-1] + rows[:-1, 1:]) + (rows[1:, 1:] + rows[1:, :-1])) / 4  # (ny - 1, nx - 1)
+    energy = 0.5 * jnp.sum(u * standard_force(u, k_e, enrichment.standard_mask * weights))
+    for block, d, f in _element_products(u, a, enrichment):
+        w = jnp.take(rows.reshape(-1), block.nodes, mode="fill", fill_value=0).mean(axis=1)  # (n_e,)
+        energy = energy + 0.5 * jnp.sum(w * jnp.sum(d * f, axis=1))
+    return energy
+

@@ -19,7 +19,7 @@ from jaxpd.materials import Material
 from jaxpd.model import REGIONS, AbstractModel, scale_loads
 from jaxpd.xfem.cut import classify
 from jaxpd.xfem.element import q4_stiffness
-from jaxpd.xfem.enrichment import Enrichment, build_enrichment, stiffness_action
+from jaxpd.xfem.enrichment import Enrichment, build_enrichment, stiffness_action, xfe_energy
 from jaxpd.xfem.mass import lumped_mass
 from jaxpd.xfem.stability import model_critical_dt
 
@@ -88,6 +88,10 @@ class XFEMModel(AbstractLumpedModel):
     def stiffness(self, dofs, history):
         """K d (N) on both dof blocks."""
         return stiffness_action(dofs[0], dofs[1], self.element_stiffness, self.enrichment)
+
+    def elastic_energy(self, dofs, history) -> jnp.ndarray:
+        """½ dᵀK d (J) of every element, standard and enriched."""
+        return xfe_energy(dofs[0], dofs[1], self.element_stiffness, self.enrichment)
 
     def damage(self, history) -> jnp.ndarray:
         return jnp.zeros(self.mass[0].shape[1:], self.dtype)
