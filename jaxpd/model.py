@@ -62,7 +62,8 @@ class AbstractModel(eqx.Module):
     - :meth:`internal_force`: the restoring force −K d (N) with bonds broken first, and the new history.
     - :meth:`stiffness`: K d (N), the linear action with the bond state held fixed.
     - :meth:`damage`, :meth:`n_broken`, :meth:`elastic_energy`, :meth:`grid_displacement` (also
-      of velocities: it is linear), :meth:`overflow`; :meth:`pd_window` gives the bonds to list them (:mod:`jaxpd.pd.table`).
+      of velocities: it is linear), :meth:`overflow`; :meth:`pd_window` gives the bonds to list
+      them (:mod:`jaxpd.pd.table`).
     - :meth:`with_parameters`: the same model at another E, s_c, G_c or load scale;
       :meth:`parameters` reads them; :meth:`with_breaking_rule` swaps the bond-breaking rule.
 

@@ -51,7 +51,8 @@ def test_internal_force_is_the_restoring_force(x64, kind):
 
 def _quadratic(model, d, history) -> float:
     """½ dᵀK d (J) with K the stiffness action."""
-    return 0.5 * sum(float(jnp.vdot(x, y)) for x, y in zip(jax.tree.leaves(d), jax.tree.leaves(model.stiffness(d, history))))
+    k_d = model.stiffness(d, history)
+    return 0.5 * sum(float(jnp.vdot(x, y)) for x, y in zip(jax.tree.leaves(d), jax.tree.leaves(k_d)))
 
 
 @pytest.mark.parametrize("kind", ["pd", "xfem", "coupled"])
