@@ -28,6 +28,7 @@ TWO_DEVICES = textwrap.dedent("""
     from jaxpd.run.devices import shard
     assert len(jax.devices()) == 2
     out = {}
+    energy = eqx.filter_jit(lambda m, u, h: m.elastic_energy(u, h))
 
     def same(a, b):
         return bool(np.array_equal(np.asarray(a), np.asarray(b)))
@@ -45,9 +46,8 @@ TWO_DEVICES = textwrap.dedent("""
             displacement=same(one.displacement, two.displacement) and same(one.displacement, back.displacement),
             bond_intact=same(one.bond_intact, two.bond_intact),
             split=str(split.state.bonds.sharding.spec),
-            energy=abs(float(sim.model.pd.energy(one.displacement[-1], one.state.bonds))
-                       - float(split.model.pd.energy(two.displacement[-1], two.state.bonds)))
-            if model == "pd" else 0.0)
+            energy=abs(1 - float(energy(split.model, two.state.u, two.state.bonds))
+                       / float(energy(sim.model, one.state.u, one.state.bonds))))
         # the checkpoint is stored as one device holds it, and resumes on two devices
         saved = read_checkpoint(sys.argv[1] + f"/{model}.h5").leaves
         out[model]["checkpoint"] = all(same(a, b) for a, b in zip(saved, jax.tree.leaves(one.state)))
@@ -106,7 +106,7 @@ def _assert_bitwise(r: dict) -> None:
     assert r["damage"] and r["n_broken"] and r["displacement"] and r["bond_intact"], r
     assert r["checkpoint"] and r["resumed"], r
     assert r["split"] == "P('x',)"
-    assert r["energy"] < 1e-12, r  # a sum in another order: round-off only
+    assert r["energy"] < 1e-12, r  # the elastic energy: a sum in another order, round-off only
 
 
 def test_two_devices_give_one_device_results_bitwise(tmp_path):

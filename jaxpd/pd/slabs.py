@@ -122,8 +122,9 @@ class SlabbedPDForce(ColumnSlabs):
         return "nodes", jnp.pad(u, [(0, 0)] * (u.ndim - 1) + [(0, wide - u.shape[-1])])
 
     def _padded(self, u_block: jnp.ndarray, bonds: BondFamily) -> jnp.ndarray:
-        """A slab's ``(2, ny, w)`` displacement with 2P columns of each neighbour (zeros past the
-        plate's edges) and the 2P rows of :meth:`BondFamily.pad`: ``(2, ny + 4P, w + 4P)``."""
+        """A slab's ``(C, ny, w)`` node field (the displacement: C = 2) with 2P columns of each
+        neighbour (zeros past the plate's edges) and the 2P rows of :meth:`BondFamily.pad`:
+        ``(C, ny + 4P, w + 4P)``."""
         q = 2 * bonds.halo
         up = self.with_neighbours(u_block, q)
         return jnp.pad(up, ((0, 0), (q, q), (0, 0)), mode="wrap" if bonds.periodic_y else "constant")
@@ -152,13 +153,15 @@ class SlabbedPDForce(ColumnSlabs):
         return self._map(body, P(None, None, AXIS), self._nodes(u), ("bonds", history))[..., : self.nx]
 
     @eqx.filter_jit  # one compile per layout also when called outside a jitted loop
-    def energy(self, u: jnp.ndarray, history: jnp.ndarray) -> jnp.ndarray:
-        """As :meth:`PDForce.energy` (J); each bond counted once, at its owner's slab."""
-        def body(force, u_block, h):
+    def energy(self, u: jnp.ndarray, history: jnp.ndarray, nodes: jnp.ndarray | None = None) -> jnp.ndarray:
+        """As :meth:`PDForce.energy` (J), ``nodes`` too; each bond counted once, at its owner's slab."""
+        def body(force, u_block, h, *node_block):
             owned = self._owned(force.bonds, u_block.dtype)
-            return jax.lax.psum(force.padded_energy(self._padded(u_block, force.bonds), h[0], owned), AXIS)
+            ends = self._padded(node_block[0], force.bonds) if node_block else None
+            return jax.lax.psum(force.padded_energy(self._padded(u_block, force.bonds), h[0], owned, ends), AXIS)
 
-        return self._map(body, P(), self._nodes(u), ("bonds", history))
+        fields = [self._nodes(u), ("bonds", history)] + ([] if nodes is None else [self._nodes(nodes[None])])
+        return self._map(body, P(), *fields)
 
     @eqx.filter_jit  # one compile per layout also when called outside a jitted loop
     def damage(self, history: jnp.ndarray) -> jnp.ndarray:
