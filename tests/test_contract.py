@@ -85,6 +85,9 @@ def test_pd_energy_shares_add_up(x64):
     part, rest = (float(model.pd.energy(u, history, nodes=m)) for m in (mask, 1 - mask))
     assert 0 < part < float(whole)
     np.testing.assert_allclose(part + rest, float(whole), rtol=1e-13)
+    assert float(model.pd.energy(u, history, nodes=mask > 0.5)) == part  # a bool mask counts as 0/1
+    with pytest.raises(ValueError, match=r"nodes must have shape \(12, 24\)"):
+        model.pd.energy(u, history, nodes=mask[:, :-1])
 
 
 def test_a_model_without_an_energy_says_so():

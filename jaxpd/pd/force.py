@@ -6,6 +6,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
+from jaxpd.checks import require_shape
 from jaxpd.materials import Material
 from jaxpd.model import fracture_parameters
 from jaxpd.pd.bonds import BondFamily
@@ -90,7 +91,10 @@ class PDForce(eqx.Module):
         is split evenly between its two ends, so a bond with one end in ``nodes`` counts half (the
         PD side of a coupled plate, docs/adaptive.md)."""
         up = self.bonds.pad(u)
-        return self.padded_energy(up, history, ends=None if nodes is None else self.bonds.pad(nodes[None]))
+        if nodes is None:
+            return self.padded_energy(up, history)
+        require_shape("nodes", nodes, u.shape[1:])
+        return self.padded_energy(up, history, ends=self.bonds.pad(jnp.asarray(nodes, u.dtype)[None]))
 
     def padded_energy(self, up: jnp.ndarray, history: jnp.ndarray, owned: jnp.ndarray | None = None,
                       ends: jnp.ndarray | None = None) -> jnp.ndarray:

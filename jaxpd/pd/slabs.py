@@ -25,7 +25,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from jaxpd.arrays import put
-from jaxpd.checks import require
+from jaxpd.checks import require, require_shape
 from jaxpd.column_slabs import AXIS, ColumnSlabs, slab_width, to_slabs
 from jaxpd.materials import Material
 from jaxpd.pd.bonds import BondFamily
@@ -160,7 +160,10 @@ class SlabbedPDForce(ColumnSlabs):
             ends = self._padded(node_block[0], force.bonds) if node_block else None
             return jax.lax.psum(force.padded_energy(self._padded(u_block, force.bonds), h[0], owned, ends), AXIS)
 
-        fields = [self._nodes(u), ("bonds", history)] + ([] if nodes is None else [self._nodes(nodes[None])])
+        if nodes is not None:
+            require_shape("nodes", nodes, u.shape[1:])
+            nodes = jnp.asarray(nodes, u.dtype)[None]
+        fields = [self._nodes(u), ("bonds", history)] + ([] if nodes is None else [self._nodes(nodes)])
         return self._map(body, P(), *fields)
 
     @eqx.filter_jit  # one compile per layout also when called outside a jitted loop
