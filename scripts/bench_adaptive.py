@@ -6,8 +6,9 @@ Prints one JSON object. Per model: ``whole_s``, the wall of building and running
 run: compiles, switches and dumps included); ``steps_ms``, the median over ``--repeats`` of the
 wall per step of ``--steps`` steps of the compiled loop from the run's final state (the adaptive
 model with its final region), the three models' loops timed in alternating rounds so that the
-machine's slow and fast minutes fall on all of them alike; the final tips and branch point (mm). The adaptive entry adds its
-switches, the mean PD fraction of the lattice over the run's steps and the PD capacity (nodes).
+machine's slow and fast minutes fall on all of them alike; the final tips and branch point (mm).
+The adaptive entry adds its switches, the mean PD fraction of the lattice over the run's steps
+and the PD capacity (nodes).
 Ratios (pure PD over the others, and coupled over adaptive for the whole run; above 1: the
 other is faster) are of numbers measured in this one process.
 """

@@ -1,6 +1,6 @@
 """Consistency of adaptive switches without fracture (jaxpd.adaptive.verify), as JSON.
 
-    python scripts/check_adaptive_switch.py [--widths 6e-3 12e-3 24e-3] [--dtype float64]
+    python scripts/check_adaptive_switch.py [--widths 6e-3 12e-3 24e-3 48e-3] [--dtype float64]
 
 A plane P pulse crosses a PD disc that grows and shrinks every few steps. For each pulse
 half-width (m), prints the energy jump of every switch (relative to the energy before it), the
@@ -18,7 +18,8 @@ from jaxpd.adaptive.verify import switch_consistency
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--widths", type=float, nargs="+", default=[6e-3, 12e-3, 24e-3], help="pulse half-widths (m)")
+    parser.add_argument("--widths", type=float, nargs="+", default=[6e-3, 12e-3, 24e-3, 48e-3],
+                        help="pulse half-widths (m)")
     parser.add_argument("--dtype", default="float64")
     args = parser.parse_args()
     if args.dtype == "float64":

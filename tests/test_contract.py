@@ -74,20 +74,66 @@ def test_elastic_energy_depends_on_the_strains_alone(x64, kind):
         np.testing.assert_allclose(_quadratic(model, d, history), energy, rtol=1e-12)
 
 
+def _bond_shares(force, u, history, nodes) -> float:
+    """The ``nodes`` share of the bond energies, summed bond by bond in numpy: every bond from a
+    node k to its partner k + ξ inside the lattice, ½ c |ξ| s² times the mean of its ends' ``nodes``."""
+    b, u, nodes = force.bonds, np.asarray(u), np.asarray(nodes, float)
+    p, (ny, nx) = b.halo, nodes.shape
+    intact = np.asarray(force.weights(history)) > 0.5
+    total = 0.0
+    for n, (di, dj) in enumerate(b.offsets):
+        for j in range(ny):
+            for i in range(nx):
+                jj, ii = j + dj, i + di
+                if 0 <= jj < ny and 0 <= ii < nx and intact[n, j + p, i + p]:
+                    s = np.dot(np.asarray(b.unit[n]), u[:, jj, ii] - u[:, j, i]) / float(b.length[n])
+                    total += 0.5 * float(b.stiffness[n] * b.length[n]) * s * s * 0.5 * (nodes[j, i] + nodes[jj, ii])
+    return total
+
+
 def test_pd_energy_shares_add_up(x64):
-    """PDForce.energy's ``nodes``: all nodes give the whole energy bit for bit, and the shares
-    of a set of nodes and of the rest add up to it (each bond split evenly between its ends)."""
+    """PDForce.energy's ``nodes``: a node set's share is what a bond-by-bond sum gives (each
+    bond's energy split evenly between its ends), all nodes give the whole energy bit for bit, and
+    the shares of a set and of the rest add up to it."""
     _, model, history = _plate("pd")
     u = _random_dofs(model, scale=1e-7)
     whole = model.pd.energy(u, history)
     mask = jnp.asarray(np.random.default_rng(3).random(u.shape[1:]) < 0.4, u.dtype)
     assert float(model.pd.energy(u, history, nodes=jnp.ones_like(mask))) == float(whole)
     part, rest = (float(model.pd.energy(u, history, nodes=m)) for m in (mask, 1 - mask))
-    assert 0 < part < float(whole)
+    np.testing.assert_allclose(part, _bond_shares(model.pd, u, history, mask), rtol=1e-12)
     np.testing.assert_allclose(part + rest, float(whole), rtol=1e-13)
     assert float(model.pd.energy(u, history, nodes=mask > 0.5)) == part  # a bool mask counts as 0/1
     with pytest.raises(ValueError, match=r"nodes must have shape \(12, 24\)"):
         model.pd.energy(u, history, nodes=mask[:, :-1])
+
+
+def test_xfe_energy_shares_add_up(x64):
+    """xfe_energy's weights: the XFE nodes' share and the other nodes' share of every element,
+    standard and enriched (Heaviside and crack-tip blocks), add up to ½ dᵀK d; a node set's share
+    of the standard elements is what a per-element sum of ½ u_eᵀ k_e u_e × (its corners in the
+    set)/4 gives."""
+    from jaxpd.xfem.element import CORNER_OFFSETS
+    from jaxpd.xfem.enrichment import xfe_energy
+
+    _, model, history = _plate("xfem")
+    d = _random_dofs(model, scale=1e-9)
+    args = (d[0], d[1], model.element_stiffness, model.enrichment)
+    rows = jnp.asarray(np.random.default_rng(4).random(d[0].shape[1:]) < 0.5, d[0].dtype)
+    whole = float(xfe_energy(*args))
+    assert all(int(b.rows.shape[0]) > 0 for b in model.enrichment.blocks)  # both blocks are exercised
+    np.testing.assert_allclose(float(xfe_energy(*args, rows)) + float(xfe_energy(*args, 1 - rows)), whole, rtol=1e-13)
+    u, k_e, rows_h = np.asarray(d[0]), np.asarray(model.element_stiffness), np.asarray(rows)
+    standard = np.asarray(model.enrichment.standard_mask)
+    expected = 0.0
+    for j, i in zip(*np.nonzero(standard)):
+        corners = [(j + dj, i + di) for dj, di in CORNER_OFFSETS]
+        u_e = np.concatenate([u[:, cj, ci] for cj, ci in corners])
+        expected += 0.5 * u_e @ k_e @ u_e * sum(rows_h[c] for c in corners) / 4
+    empty = eqx.tree_at(lambda e: (e.heaviside.nodes, e.tip.nodes), model.enrichment,
+                        tuple(jnp.full_like(b.nodes, rows.size) for b in model.enrichment.blocks))
+    np.testing.assert_allclose(float(xfe_energy(d[0], d[1], model.element_stiffness, empty, rows)), expected,
+                               rtol=1e-12)
 
 
 def test_a_model_without_an_energy_says_so():

@@ -35,6 +35,7 @@ TWO_DEVICES = textwrap.dedent("""
 
     for model in sys.argv[2].split(","):
         sim = jaxpd.branching(1, model=model, dtype="float64", t_end=12e-6)
+        left = (sim.lattice.coordinates()[0] < 0.5 * sim.lattice.length).astype(float)  # a node set across the cut
         one = jaxpd.run(sim, progress=False)
         split = shard(sim, 2)
         two = jaxpd.run(split, sys.argv[1] + f"/{model}.h5", progress=False, save_fields=True)
@@ -47,7 +48,10 @@ TWO_DEVICES = textwrap.dedent("""
             bond_intact=same(one.bond_intact, two.bond_intact),
             split=str(split.state.bonds.sharding.spec),
             energy=abs(1 - float(energy(split.model, two.state.u, two.state.bonds))
-                       / float(energy(sim.model, one.state.u, one.state.bonds))))
+                       / float(energy(sim.model, one.state.u, one.state.bonds))),
+            share=abs(1 - float(split.model.pd_window()[0].energy(two.displacement[-1], two.state.bonds, nodes=left))
+                      / float(sim.model.pd_window()[0].energy(one.displacement[-1], one.state.bonds, nodes=left)))
+            if model == "pd" else 0.0)
         # the checkpoint is stored as one device holds it, and resumes on two devices
         saved = read_checkpoint(sys.argv[1] + f"/{model}.h5").leaves
         out[model]["checkpoint"] = all(same(a, b) for a, b in zip(saved, jax.tree.leaves(one.state)))
@@ -106,7 +110,7 @@ def _assert_bitwise(r: dict) -> None:
     assert r["damage"] and r["n_broken"] and r["displacement"] and r["bond_intact"], r
     assert r["checkpoint"] and r["resumed"], r
     assert r["split"] == "P('x',)"
-    assert r["energy"] < 1e-12, r  # the elastic energy: a sum in another order, round-off only
+    assert r["energy"] < 1e-12 and r["share"] < 1e-12, r  # energies: sums in another order, round-off only
 
 
 def test_two_devices_give_one_device_results_bitwise(tmp_path):

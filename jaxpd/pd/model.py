@@ -62,7 +62,7 @@ class PDModel(AbstractModel):
         return model if load_scale is None else scale_loads(model, load_scale)
 
     def elastic_energy(self, u, history) -> jnp.ndarray:
-        """Elastic energy ½ Σ_bonds c s² |ξ| V V (J) of the intact bonds."""
+        """Elastic energy ½ Σ_bonds c0 V_k V_j β s² |ξ| (J) of the intact bonds (:meth:`PDForce.energy`)."""
         return self.pd.energy(u, history)
 
     def stable_dt(self) -> float:

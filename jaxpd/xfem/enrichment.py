@@ -283,7 +283,8 @@ def xfe_energy(u: jnp.ndarray, a: jnp.ndarray, k_e: jnp.ndarray, enrichment: Enr
 
     ``w_e`` is the fraction of the element's four corners where ``row_active`` ``(ny, nx)`` 0/1
     holds (1 when None): each element's energy is split evenly between its corners, and the nodes
-    whose standard rows are zeroed (PD nodes, paper Eqs. 32–34) take no share of it. With
+    whose standard rows are zeroed (PD nodes, paper Eqs. 32–34) take no share of it. An enriched
+    element's energy (its enriched dofs' terms included) is split the same way. With
     ``row_active`` None this is ½ dᵀ K d."""
     rows = jnp.ones(u.shape[1:], u.dtype) if row_active is None else jnp.asarray(row_active).astype(u.dtype)
     weights = ((rows[:-1, :-1] + rows[:-1, 1:]) + (rows[1:, 1:] + rows[1:, :-1])) / 4  # (ny - 1, nx - 1)
@@ -292,4 +293,3 @@ def xfe_energy(u: jnp.ndarray, a: jnp.ndarray, k_e: jnp.ndarray, enrichment: Enr
         w = jnp.take(rows.reshape(-1), block.nodes, mode="fill", fill_value=0).mean(axis=1)  # (n_e,)
         energy = energy + 0.5 * jnp.sum(w * jnp.sum(d * f, axis=1))
     return energy
-
