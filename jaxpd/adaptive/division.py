@@ -64,7 +64,8 @@ class AdaptiveOptions:
     - ``pd_capacity``: PD nodes the model can hold (default: two squares of what one tip needs,
       ``(2 margin + wake)/Δx + 2P + 4`` nodes on a side, P the horizon in nodes, for the tips of
       branched cracks, junctions and stray damage; at most the body's nodes).
-    - ``switch_every``: steps between switches (default: the dump interval / 4).
+    - ``switch_every``: steps between switches (default: the dump interval / 4), counted from each
+      dump: a dump interval that is not a multiple of it adds a switch at every dump.
     - ``element_capacity``: Heaviside-enriched elements the model can hold (default: twice the
       lattice's rows plus columns, plus the pre-cracks').
     - ``lattice_stiffness``: the XFE elements take the bulk stiffness of the PD lattice's bonds
