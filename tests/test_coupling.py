@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from runs import advance, case_run
+from runs import advance, case_run, energy_drift
 
 import jaxpd
 from jaxpd.coupling import build_coupled_model
@@ -54,6 +54,24 @@ def test_crack_tip_in_xfe_region_is_refused():
     lattice = jaxpd.Lattice(nx=60, ny=20, dx=DX, thickness=1e-3)
     with pytest.raises(ValueError, match="lies inside the XFE region"):
         build_coupled_model(lattice, jaxpd.duran50(), 4 * DX, 40e-3, cracks=(jaxpd.Segment((0, 10e-3), (20e-3, 10e-3)),))
+
+
+def test_coupled_energy_is_kept_without_breaking(x64):
+    """A Gaussian bump on the PD/XFE interface of a free plate (bonds unbreakable), 1000 steps:
+    the total energy, with the coupled model's strain-only elastic energy (each bond's and
+    element's energy split between its ends), stays within 0.5 % of its start while the energy
+    moves between strain and motion. The coupling is not symmetric, so it is not exactly kept
+    (it swings by about 3.6e-3; pure PD and pure XFEM on the same plate by 4e-4)."""
+    dx, dt = 1e-3, 25e-9
+    lattice = jaxpd.Lattice(nx=60, ny=40, dx=dx, thickness=1e-3)
+    model, history = build_coupled_model(lattice, jaxpd.duran50(), 3 * dx, 30e-3, s_c=1.0, dtype=jnp.float64,
+                                         power_iterations=100)
+    x, y = lattice.coordinates()
+    bump = 1e-6 * np.exp(-(((x - 30e-3) ** 2 + (y - 20e-3) ** 2) / (5e-3) ** 2))
+    state = jaxpd.initial_state(model, history, model.grid_dofs(jnp.asarray(np.stack([bump, 0.5 * bump]))))
+    drift, moved, _ = energy_drift(model, state, lambda s: advance(model, s, dt, 100), 10)
+    assert moved > 0.3
+    assert drift < 5e-3
 
 
 @pytest.mark.slow
