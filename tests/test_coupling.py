@@ -61,7 +61,8 @@ def test_coupled_energy_is_kept_without_breaking(x64):
     the total energy, with the coupled model's strain-only elastic energy (each bond's and
     element's energy split between its ends), stays within 0.5 % of its start while the energy
     moves between strain and motion. The coupling is not symmetric, so it is not exactly kept
-    (it swings by about 3.6e-3; pure PD and pure XFEM on the same plate by 4e-4)."""
+    (it swings by about 3.6e-3, over 2000 steps too; pure PD and pure XFEM on the same plate and
+    2000 steps by 4e-4)."""
     dx, dt = 1e-3, 25e-9
     lattice = jaxpd.Lattice(nx=60, ny=40, dx=dx, thickness=1e-3)
     model, history = build_coupled_model(lattice, jaxpd.duran50(), 3 * dx, 30e-3, s_c=1.0, dtype=jnp.float64,
