@@ -61,9 +61,9 @@ class AbstractModel(eqx.Module):
 
     - :meth:`internal_force`: the restoring force −K d (N) with bonds broken first, and the new history.
     - :meth:`stiffness`: K d (N), the linear action with the bond state held fixed.
-    - :meth:`damage`, :meth:`n_broken`, :meth:`elastic_energy`, :meth:`grid_displacement` (also
-      of velocities: it is linear), :meth:`overflow`; :meth:`pd_window` gives the bonds to list
-      them (:mod:`jaxpd.pd.table`).
+    - :meth:`damage`, :meth:`n_broken`, :meth:`elastic_energy`, :meth:`kinetic_energy`,
+      :meth:`grid_displacement` (also of velocities: it is linear), :meth:`overflow`;
+      :meth:`pd_window` gives the bonds to list them (:mod:`jaxpd.pd.table`).
     - :meth:`with_parameters`: the same model at another E, s_c, G_c or load scale;
       :meth:`parameters` reads them; :meth:`with_breaking_rule` swaps the bond-breaking rule.
 
@@ -127,6 +127,10 @@ class AbstractModel(eqx.Module):
         """Elastic energy (J) at ``dofs`` with the bond state of ``history``: a function of the
         strains alone (rigid translations leave it unchanged); ½ dᵀK d where K is symmetric."""
         raise ValueError(f"{type(self).__name__} does not define elastic_energy")
+
+    def kinetic_energy(self, velocity) -> jnp.ndarray:
+        """Kinetic energy ½ Σ m v² (J) of the dof ``velocity`` pytree (m/s), with the lumped ``mass``."""
+        return 0.5 * sum(jnp.sum(m * v * v) for m, v in zip(jax.tree.leaves(self.mass), jax.tree.leaves(velocity)))
 
     @abc.abstractmethod
     def grid_displacement(self, dofs) -> jnp.ndarray:

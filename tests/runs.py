@@ -40,11 +40,8 @@ def energy_drift(model, state, advance_chunk, n_chunks: int):
     ``drift``: max |E − E0| / E0 of kinetic + elastic energy (no breaking, no load);
     ``moved``: max kinetic / E0, to show the energy really moves between strain and motion.
     """
-    import jax
-    import jax.numpy as jnp
-
     def energy(s):
-        kinetic = 0.5 * sum(float(jnp.sum(m * v**2)) for m, v in zip(jax.tree.leaves(model.mass), jax.tree.leaves(s.v)))
+        kinetic = float(model.kinetic_energy(s.v))
         return kinetic + float(model.elastic_energy(s.u, s.bonds)), kinetic
 
     e0, _ = energy(state)

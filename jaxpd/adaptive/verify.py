@@ -30,8 +30,7 @@ from jaxpd.solve.adjoint import DirectAdjoint
 @jax.jit
 def _energy(model, state) -> jnp.ndarray:
     """W(u) + ½ vᵀM v (J) of ``state`` on ``model`` (module docstring)."""
-    kinetic = sum(jnp.sum(m * v * v) for m, v in zip(jax.tree.leaves(model.mass), jax.tree.leaves(state.v)))
-    return model.elastic_energy(state.u, state.bonds) + 0.5 * kinetic
+    return model.elastic_energy(state.u, state.bonds) + model.kinetic_energy(state.v)
 
 
 def switch_consistency(*, dx: float = 0.5e-3, horizon: float = 2e-3, length: float = 80e-3,
